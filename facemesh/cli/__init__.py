@@ -1,0 +1,53 @@
+"""The ``facemesh`` command line: one thin module per subcommand.
+
+Each module in this package named in :data:`COMMANDS` has ``add_parser(sub)``,
+which adds its subcommand to the parser; the subcommand's function calls the
+library and prints.  Errors on bad input print one line,
+``facemesh: error: FILE: problem``, and exit with code 2: no traceback, and no
+output file left behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+
+from facemesh.errors import FacemeshError, MissingExtraError
+
+EXIT_BAD_INPUT = 2
+
+#: Subcommand modules, in --help order.
+COMMANDS = ("label", "demo", "template", "export", "fill", "view", "report", "batch")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from facemesh import __version__
+
+    p = argparse.ArgumentParser(prog="facemesh", description="Label facial optical motion capture, with no clicks.")
+    p.add_argument("--version", action="version", version=f"facemesh {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name in COMMANDS:
+        modname = f"facemesh.cli.{name}"
+        if importlib.util.find_spec(modname) is None:
+            continue
+        importlib.import_module(modname).add_parser(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (FacemeshError, MissingExtraError) as exc:
+        print(f"facemesh: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except OSError as exc:
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"facemesh: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("facemesh: interrupted", file=sys.stderr)
+        return 130

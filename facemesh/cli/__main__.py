@@ -1,0 +1,5 @@
+import sys
+
+from facemesh.cli import main
+
+sys.exit(main())

@@ -1,0 +1,44 @@
+"""``facemesh demo``: label a synthetic capture made on the spot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from facemesh.cli._common import format_summary, write_labelled
+
+
+def cmd_demo(args) -> int:
+    from facemesh import io
+    from facemesh.label import label_capture
+    from facemesh.synthetic import synthesize
+
+    outdir = Path(args.output)
+    outdir.mkdir(parents=True, exist_ok=True)
+    syn = synthesize(
+        args.template, frames=args.frames, seed=args.seed, occlusion=0.05, far_ghosts=2, start_expression="smile"
+    )
+    raw = io.write_motive_csv(outdir / "demo_raw.csv", syn.capture)
+    capture = io.read_capture(raw)
+    result = label_capture(capture, None)
+    out = write_labelled(result, outdir / "demo_labelled.csv", "motive")
+    truth = syn.truth
+    a = result.assignment
+    if result.template.name == syn.template.name:
+        obs = truth >= 0
+        ok = int(((a == truth) & obs).sum())
+        wrong = int(((a >= 0) & (a != truth)).sum())
+        print(f"synthetic capture: {raw}")
+        print(f"against the generator's ground truth: {ok} of {int(obs.sum())} marker samples right, {wrong} wrong")
+    print(format_summary(result, out))
+    return 0
+
+
+
+def add_parser(sub):
+    d = sub.add_parser("demo", help="label a synthetic capture made on the spot",
+                       description="Write a synthetic capture, label it and print the summary.")
+    d.add_argument("-o", "--output", default="facemesh-demo", help="output folder (default: ./facemesh-demo)")
+    d.add_argument("-t", "--template", default="face19", help="template the capture is made from (default face19)")
+    d.add_argument("--frames", type=int, default=1800, help="number of frames (default 1800, 20 s at 90 Hz)")
+    d.add_argument("--seed", type=int, default=0, help="random seed")
+    d.set_defaults(func=cmd_demo)

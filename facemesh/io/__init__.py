@@ -1,0 +1,113 @@
+"""Reading and writing captures.
+
+* :func:`read_capture` reads any supported file, choosing the reader from the
+  extension and the content;
+* :func:`read_motive_csv` / :func:`write_motive_csv`: OptiTrack Motive CSV
+  exports (see :mod:`facemesh.io.motive`, which also documents the status
+  sidecar files and their codes);
+* :func:`read_wide_csv` / :func:`write_wide_csv`: one row per frame,
+  ``Frame,Time,NoseX,NoseY,NoseZ,...`` (see :mod:`facemesh.io.wide`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from facemesh.capture import Capture
+from facemesh.errors import CaptureFormatError
+from facemesh.io.motive import (
+    INTERPOLATED,
+    MEASURED,
+    MISSING,
+    PREDICTED,
+    STATUS_CODES,
+    _STATUS_MAGIC,
+    _check_delimiter,
+    _lines,
+    _parse_motive,
+    _read_text,
+    _split_cells,
+    read_motive_csv,
+    status_path,
+    write_motive_csv,
+)
+from facemesh.io.wide import _parse_wide, is_wide_header, read_wide_csv, write_wide_csv
+
+__all__ = [
+    "read_capture",
+    "read_motive_csv",
+    "write_motive_csv",
+    "read_wide_csv",
+    "write_wide_csv",
+    "status_path",
+    "SUPPORTED_EXTENSIONS",
+    "FORMATS",
+    "MISSING",
+    "MEASURED",
+    "INTERPOLATED",
+    "PREDICTED",
+    "STATUS_CODES",
+]
+
+#: File extensions :func:`read_capture` reads.
+SUPPORTED_EXTENSIONS = (".csv",)
+#: Values of ``read_capture(..., format=)``.
+FORMATS = ("motive", "wide")
+
+
+def read_capture(path, *, format: str | None = None, rate: float | None = None) -> Capture:
+    """Read a capture file of any supported format.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file.  ``.csv`` files are Motive exports when the first row starts
+        with ``Format Version``, wide CSVs when it is ``Frame,Time,...X,...``
+        (or only ``NameX,NameY,NameZ`` columns).
+    format : {"motive", "wide"}, optional
+        Skip the detection (and the extension check).
+    rate : float, optional
+        Frame rate in Hz for files that do not give one (a wide CSV without a
+        Time column).
+
+    Returns
+    -------
+    Capture
+        ``points : (F, M, 3) float``, metres, NaN = not seen; ``status`` read
+        from the sidecar ``<stem>.status.csv`` when present.
+
+    Raises
+    ------
+    CaptureFormatError
+        An unknown extension or format, or a file that cannot be read (one
+        line, naming the file).
+    """
+    p = Path(path)
+    if format is not None:
+        if format not in FORMATS:
+            raise CaptureFormatError(
+                f"unknown format {format!r}; expected one of {', '.join(FORMATS)}", path=p)
+    elif p.suffix.lower() not in SUPPORTED_EXTENSIONS:
+        raise CaptureFormatError(
+            f"unsupported file type {p.suffix or '(no extension)'!r}; facemesh reads "
+            f"{', '.join(SUPPORTED_EXTENSIONS)} files (Motive CSV exports and wide CSVs)",
+            path=p)
+    text = _read_text(p)
+    if format == "motive":
+        return _parse_motive(text, p, rate=rate)
+    if format == "wide":
+        return _parse_wide(text, p, rate=rate)
+    first = next(_lines(text), ("", 0))[0]
+    cells = _split_cells(first)
+    if cells and cells[0] == "Format Version":
+        return _parse_motive(text, p, rate=rate)
+    if cells and cells[0] == _STATUS_MAGIC:
+        raise CaptureFormatError(
+            "is a facemesh status file; read the capture file it belongs to "
+            f"({cells[5] if len(cells) > 5 else 'named in its first row'})", path=p)
+    _check_delimiter(first, p)
+    if is_wide_header(first):
+        return _parse_wide(text, p, rate=rate)
+    raise CaptureFormatError(
+        "not a capture CSV: expected a Motive export (first row 'Format Version,...') "
+        "or a wide CSV (first row 'Frame,Time,NameX,NameY,NameZ,...')", path=p)

@@ -1,0 +1,470 @@
+"""Registration of a template to one frame of unlabelled points.
+
+Layered pure functions on ``(n, 3)`` arrays, each usable on its own:
+
+1. :func:`similarity_fit` - weighted Umeyama/Procrustes: rotation (det = +1,
+   so sides are never mirrored), translation and uniform scale;
+2. :func:`assign` - optimal assignment (``scipy.optimize.linear_sum_assignment``,
+   rectangular) with a gate, so extra points and missing markers stay
+   unassigned;
+3. :func:`icp` - alternates 1 and 2;
+4. :func:`register` - many starting rotations (any head orientation), a
+   vectorised coarse ICP over all of them, then assignment-ICP and a
+   regularised non-rigid refinement of the best few, so a first frame in a
+   strong expression still labels right.  It returns a :class:`Registration`
+   or raises :class:`~facemesh.errors.RegistrationError`; it never guesses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial.transform import Rotation
+
+from facemesh._validation import as_points
+from facemesh.errors import FacemeshError, RegistrationError
+from facemesh.template import Template, load_template
+
+__all__ = [
+    "Similarity",
+    "similarity_fit",
+    "similarity_fit_batch",
+    "assign",
+    "icp",
+    "IcpResult",
+    "Registration",
+    "register",
+    "start_rotations",
+]
+
+
+@dataclass(frozen=True)
+class Similarity:
+    """``x -> scale * rotation @ x + translation``.
+
+    Attributes
+    ----------
+    rotation : (3, 3) float
+        Proper rotation, det = +1.
+    translation : (3,) float
+    scale : float
+    """
+
+    rotation: np.ndarray
+    translation: np.ndarray
+    scale: float = 1.0
+
+    def apply(self, points: np.ndarray) -> np.ndarray:
+        """Transform ``(..., 3)`` points."""
+        return self.scale * points @ self.rotation.T + self.translation
+
+    def inverse_apply(self, points: np.ndarray) -> np.ndarray:
+        """Map ``(..., 3)`` points back through the inverse transform."""
+        return (points - self.translation) @ self.rotation / self.scale
+
+    @classmethod
+    def identity(cls) -> "Similarity":
+        return cls(np.eye(3), np.zeros(3), 1.0)
+
+
+def similarity_fit_batch(source, target, weights=None, *, scale: bool = True):
+    """Batched weighted Umeyama fit of ``target ~ s R source + t``.
+
+    Parameters
+    ----------
+    source : (B, N, 3) or (N, 3) float
+    target : (B, N, 3) float
+    weights : (B, N) float, optional
+        Zero weight leaves a pair out. NaN pairs must have zero weight.
+    scale : bool
+        Fit a uniform scale (else 1).
+
+    Returns
+    -------
+    R : (B, 3, 3) float, det = +1
+    t : (B, 3) float
+    s : (B,) float
+    """
+    target = np.asarray(target, float)
+    source = np.broadcast_to(np.asarray(source, float), target.shape)
+    B, N, _ = target.shape
+    w = np.ones((B, N)) if weights is None else np.asarray(weights, float)
+    w = np.where(np.isfinite(source).all(-1) & np.isfinite(target).all(-1), w, 0.0)
+    src = np.nan_to_num(source)
+    dst = np.nan_to_num(target)
+    W = np.maximum(w.sum(1), 1e-300)
+    mu_s = np.einsum("bn,bni->bi", w, src) / W[:, None]
+    mu_d = np.einsum("bn,bni->bi", w, dst) / W[:, None]
+    A = src - mu_s[:, None]
+    Bm = dst - mu_d[:, None]
+    cov = np.einsum("bn,bni,bnj->bij", w, Bm, A) / W[:, None, None]
+    U, S, Vt = np.linalg.svd(cov)
+    d = np.sign(np.linalg.det(U @ Vt))
+    d[d == 0] = 1.0
+    D = np.ones((B, 3))
+    D[:, 2] = d
+    R = (U * D[:, None, :]) @ Vt
+    if scale:
+        var = np.einsum("bn,bni,bni->b", w, A, A) / W
+        s = (S * D).sum(1) / np.maximum(var, 1e-300)
+    else:
+        s = np.ones(B)
+    t = mu_d - s[:, None] * np.einsum("bij,bj->bi", R, mu_s)
+    return R, t, s
+
+
+def similarity_fit(source, target, weights=None, *, scale: bool = True) -> Similarity:
+    """Weighted least-squares similarity ``target ~ s R source + t`` (Umeyama).
+
+    Parameters
+    ----------
+    source, target : (N, 3) float
+        Corresponding points; NaN rows are ignored.
+    weights : (N,) float, optional
+    scale : bool
+        Fit a uniform scale.
+
+    Returns
+    -------
+    Similarity
+        With a proper rotation (det = +1): a mirror image is never fitted.
+    """
+    source = as_points(source, "source", ndim=2)
+    target = as_points(target, "target", ndim=2)
+    if source.shape != target.shape:
+        raise FacemeshError(f"source and target must have the same shape; got {source.shape} and {target.shape}")
+    w = None if weights is None else np.asarray(weights, float)[None]
+    R, t, s = similarity_fit_batch(source[None], target[None], w, scale=scale)
+    return Similarity(R[0], t[0], float(s[0]))
+
+
+def assign(predicted, points, *, gate: float) -> np.ndarray:
+    """Optimal one-to-one assignment of predicted markers to points, gated.
+
+    Parameters
+    ----------
+    predicted : (N, 3) float
+        Where each marker is expected; NaN rows are never assigned.
+    points : (K, 3) float, NaN = not seen
+    gate : float
+        Largest distance of an assignment, metres. A marker farther than this
+        from every free point stays unassigned; so do extra points.
+
+    Returns
+    -------
+    (N,) int
+        Index into ``points`` for each marker, or -1.
+    """
+    N, K = len(predicted), len(points)
+    out = np.full(N, -1, dtype=np.int64)
+    if N == 0 or K == 0:
+        return out
+    d2 = ((predicted[:, None, :] - points[None, :, :]) ** 2).sum(-1)
+    g2 = gate * gate
+    d2 = np.where(np.isfinite(d2) & (d2 < g2), d2, 4 * g2)
+    # one dummy column per marker at the gate cost: taking it means "unassigned"
+    cost = np.concatenate([d2, np.full((N, N), g2)], axis=1)
+    rows, cols = linear_sum_assignment(cost)
+    ok = (cols < K) & (d2[rows, np.minimum(cols, K - 1)] < g2)
+    out[rows[ok]] = cols[ok]
+    return out
+
+
+@dataclass(frozen=True)
+class IcpResult:
+    """Result of :func:`icp`.
+
+    Attributes
+    ----------
+    transform : Similarity
+    assignment : (N,) int, index into points or -1
+    rms : float
+        RMS distance of assigned pairs, metres.
+    cost : float
+        Sum over markers of min(d, gate)^2: lower is better.
+    iterations : int
+    """
+
+    transform: Similarity
+    assignment: np.ndarray
+    rms: float
+    cost: float
+    iterations: int
+
+
+def _pair_stats(fitted, points, assignment, gate):
+    ok = assignment >= 0
+    d = np.full(len(fitted), gate)
+    if ok.any():
+        d[ok] = np.linalg.norm(fitted[ok] - points[assignment[ok]], axis=1)
+    d = np.minimum(d, gate)
+    rms = float(np.sqrt((d[ok] ** 2).mean())) if ok.any() else np.inf
+    return d, rms, float((d**2).sum())
+
+
+def icp(source, points, *, init: Similarity, gate: float, iterations: int = 20, weights=None) -> IcpResult:
+    """Iterative closest point with optimal assignment and a similarity transform.
+
+    Parameters
+    ----------
+    source : (N, 3) float
+        Template positions.
+    points : (K, 3) float, NaN = not seen
+    init : Similarity
+        Starting transform.
+    gate : float
+        Assignment gate, metres (see :func:`assign`).
+    iterations : int
+        Largest number of iterations; stops early when the assignment repeats.
+    weights : (N,) float, optional
+        Weights of markers in the transform fit.
+    """
+    T = init
+    prev = None
+    a = np.full(len(source), -1)
+    for it in range(1, iterations + 1):
+        a = assign(T.apply(source), points, gate=gate)
+        if prev is not None and np.array_equal(a, prev):
+            break
+        prev = a
+        ok = a >= 0
+        if ok.sum() < 3:
+            break
+        w = np.ones(ok.sum()) if weights is None else np.asarray(weights, float)[ok]
+        T = similarity_fit(source[ok], points[a[ok]], w)
+    _, rms, cost = _pair_stats(T.apply(source), points, a, gate)
+    return IcpResult(T, a, rms, cost, it)
+
+
+def start_rotations() -> np.ndarray:
+    """(120, 3, 3) starting rotations covering SO(3): the icosahedral group
+    and a copy of it turned by a fixed rotation (largest gap about 22 deg)."""
+    g = Rotation.create_group("I")
+    turn = Rotation.from_rotvec([0.31, 0.47, 0.19])
+    return np.concatenate([g.as_matrix(), (turn * g).as_matrix()])
+
+
+@dataclass(frozen=True)
+class Registration:
+    """A template registered to one frame of points.
+
+    Attributes
+    ----------
+    labels : list of str
+        The template's labels.
+    assignment : (N,) int
+        For each label, the index of its point in the frame, or -1.
+    transform : Similarity
+        Template coordinates to capture coordinates.
+    offsets : (N, 3) float
+        Non-rigid offsets in template coordinates (zero when rigid).
+    fitted : (N, 3) float
+        ``transform.apply(template.neutral + offsets)``: the fitted face.
+    residuals : (N,) float
+        Distance of each assigned point from its fitted position, metres; NaN
+        where unassigned.
+    rms : float
+        RMS of the residuals, metres.
+    confidence : float
+        In [0, 1]: the fraction of labels assigned, times how clearly the best
+        fit beats the best fit with another assignment.
+    ambiguity : float
+        Cost of the best alternative assignment over the best cost's; near 1
+        means two labellings fit about as well.
+    """
+
+    labels: list
+    assignment: np.ndarray
+    transform: Similarity
+    offsets: np.ndarray
+    fitted: np.ndarray
+    residuals: np.ndarray
+    rms: float
+    confidence: float
+    ambiguity: float
+
+    @property
+    def n_assigned(self) -> int:
+        return int((self.assignment >= 0).sum())
+
+    def point_labels(self, n_points: int) -> list:
+        """Label of each of the frame's points, or ``None`` for unassigned ones."""
+        out = [None] * n_points
+        for k, j in enumerate(self.assignment):
+            if j >= 0:
+                out[j] = self.labels[k]
+        return out
+
+
+def _robust_frame(pts: np.ndarray):
+    c = np.median(pts, axis=0)
+    r = np.linalg.norm(pts - c, axis=1)
+    keep = r <= 3 * np.median(r) + 1e-12
+    c = pts[keep].mean(0)
+    spread = np.sqrt(((pts[keep] - c) ** 2).sum(1).mean())
+    return c, spread
+
+
+def _smooth_offsets(src, residual, ok, sigma, lam):
+    """Regularised Gaussian-RBF interpolation of residuals at assigned markers."""
+    if ok.sum() < 3:
+        return np.zeros_like(src)
+    d2 = ((src[:, None] - src[None, ok]) ** 2).sum(-1)
+    K = np.exp(-d2 / (2 * sigma**2))
+    Koo = K[ok]
+    alpha = np.linalg.solve(Koo + lam * np.eye(ok.sum()), residual[ok])
+    return K @ alpha
+
+
+def register(
+    template,
+    points,
+    *,
+    gate: float | None = None,
+    nonrigid: bool = True,
+    min_fraction: float = 0.6,
+    max_rms: float | None = None,
+    n_refine: int = 4,
+) -> Registration:
+    """Register a template to one frame of unlabelled points.
+
+    Parameters
+    ----------
+    template : Template or str
+        Template (or stock name / path).
+    points : (K, 3) float, NaN = not seen
+        One frame of points, in any order, with extra points (ghosts) and
+        missing markers allowed, in any head orientation.
+    gate : float, optional
+        Assignment gate in metres; default 35 % of the template's RMS radius
+        (about 17 mm for a face).
+    nonrigid : bool
+        Refine with regularised per-marker offsets, so a frame in a strong
+        expression (mouth wide open) still registers.
+    min_fraction : float
+        Fewest labels that must be assigned, as a fraction of
+        ``min(N, number of points)``.
+    max_rms : float, optional
+        Largest credible RMS residual, metres; default 12 % of the template's
+        RMS radius (about 6 mm for a face).
+    n_refine : int
+        How many of the best distinct coarse solutions get the full refinement.
+
+    Returns
+    -------
+    Registration
+
+    Raises
+    ------
+    RegistrationError
+        When too few points are given or no fit is credible.
+    """
+    tpl = load_template(template)
+    pts = as_points(points, "points", ndim=2)
+    valid = np.flatnonzero(np.isfinite(pts).all(1))
+    pts = pts[valid]
+    src = tpl.neutral - tpl.neutral.mean(0)
+    N, K = len(src), len(pts)
+    need = max(4, int(np.ceil(min_fraction * min(N, K))))
+    if K < 4:
+        raise RegistrationError(f"need at least 4 points to register template {tpl.name!r}; got {K}")
+    radius = float(np.sqrt((src**2).sum(1).mean()))
+    gate = 0.35 * radius if gate is None else float(gate)
+    max_rms = 0.12 * radius if max_rms is None else float(max_rms)
+
+    # -- coarse: all starts at once, nearest-neighbour ICP with a wide gate ---
+    c, spread = _robust_frame(pts)
+    s0 = spread / radius
+    R0 = start_rotations()
+    S = len(R0)
+    R, t, s = R0, np.broadcast_to(c, (S, 3)).copy(), np.full(S, s0)
+    coarse_gate = 2.0 * gate
+    for _ in range(12):
+        fitted = s[:, None, None] * np.einsum("sij,nj->sni", R, src) + t[:, None]
+        d2 = ((fitted[:, :, None, :] - pts[None, None]) ** 2).sum(-1)  # (S, N, K)
+        j = d2.argmin(2)
+        dmin = np.sqrt(np.take_along_axis(d2, j[..., None], 2)[..., 0])
+        w = (dmin < coarse_gate).astype(float)
+        target = pts[j]
+        R, t, s = similarity_fit_batch(src, target, w)
+        bad = w.sum(1) < 3
+        R[bad], t[bad], s[bad] = R0[bad], c, s0
+    fitted = s[:, None, None] * np.einsum("sij,nj->sni", R, src) + t[:, None]
+    d2 = ((fitted[:, :, None, :] - pts[None, None]) ** 2).sum(-1)
+    coarse_cost = np.minimum(d2.min(2), coarse_gate**2).sum(1)
+    sane = (s > 0.3 * s0) & (s < 3 * s0)
+    coarse_cost[~sane] = np.inf
+    order = np.argsort(coarse_cost)
+
+    # -- refine the best distinct solutions ----------------------------------
+    chosen = []
+    for i in order:
+        if not np.isfinite(coarse_cost[i]):
+            break
+        if all(np.linalg.norm(Rotation.from_matrix(R[i] @ R[k].T).as_rotvec()) > np.radians(25) for k in chosen):
+            chosen.append(i)
+        if len(chosen) >= n_refine:
+            break
+    results = []
+    sigma = 0.5 * radius
+    for i in chosen:
+        T = Similarity(R[i], t[i], float(s[i]))
+        # a wide gate first, so a strongly deformed frame (mouth wide open)
+        # keeps its true pairs; the offsets then absorb the expression and
+        # the gate closes to its final width
+        wide = 2.0 * gate
+        res = icp(src, pts, init=T, gate=wide, iterations=20)
+        T, a = res.transform, res.assignment
+        off = np.zeros_like(src)
+        rounds = 8 if nonrigid else 0
+        for r in range(rounds):
+            ok = a >= 0
+            if ok.sum() < 4:
+                break
+            T = similarity_fit(src[ok] + off[ok], pts[a[ok]])
+            local = T.inverse_apply(pts[np.maximum(a, 0)])
+            resid = np.where(ok[:, None], local - src, 0.0)
+            off = _smooth_offsets(src, resid, ok, sigma, lam=0.3)
+            g = wide if r < rounds // 2 else gate
+            a_new = assign(T.apply(src + off), pts, gate=g)
+            if r >= rounds // 2 and np.array_equal(a_new, a):
+                break
+            a = a_new
+        if not nonrigid:
+            a = assign(T.apply(src), pts, gate=gate)
+        fitted = T.apply(src + off)
+        _, rms, cost = _pair_stats(fitted, pts, a, gate)
+        results.append((cost, rms, T, a, off, fitted))
+    if not results:
+        raise RegistrationError(f"no credible fit of template {tpl.name!r} to {K} points")
+    results.sort(key=lambda r: r[0])
+    cost, rms, T, a, off, fitted = results[0]
+    n_ok = int((a >= 0).sum())
+    if n_ok < need or not rms <= max_rms:
+        raise RegistrationError(
+            f"no credible fit of template {tpl.name!r}: best fit assigns {n_ok} of {N} labels "
+            f"to {K} points with {rms * 1000:.1f} mm RMS (needs {need} within {max_rms * 1000:.1f} mm)"
+        )
+    others = [r[0] for r in results[1:] if not np.array_equal(r[3], a)]
+    ambiguity = float(cost / others[0]) if others and others[0] > 0 else 0.0
+    resid = np.full(N, np.nan)
+    ok = a >= 0
+    resid[ok] = np.linalg.norm(fitted[ok] - pts[a[ok]], axis=1)
+    # express the transform for the template's own coordinates (not centred)
+    shift = tpl.neutral.mean(0)
+    T_full = Similarity(T.rotation, T.translation - T.scale * T.rotation @ shift, T.scale)
+    confidence = float(n_ok / N * np.clip(1 - ambiguity, 0, 1) ** 0.5 * np.clip(1 - rms / gate, 0, 1))
+    # map the assignment back to the caller's indexing (NaN rows were dropped)
+    return Registration(
+        labels=list(tpl.labels),
+        assignment=np.where(a >= 0, valid[np.maximum(a, 0)], -1),
+        transform=T_full,
+        offsets=off,
+        fitted=fitted,
+        residuals=resid,
+        rms=float(rms),
+        confidence=confidence,
+        ambiguity=ambiguity,
+    )

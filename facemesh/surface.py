@@ -1,0 +1,1026 @@
+"""Surfaces through a handful of markers: fit, flatten, triangulate, check.
+
+The functions are layered and pure; they take ``(N, 3)`` arrays of positions
+(metres) and index arrays, and return small dataclasses:
+
+* :func:`fit_projection` fits a plane, a cylinder or a sphere to the points
+  and returns a :class:`Projection` that flattens points to 2D;
+* :func:`triangulate` builds a :class:`Surface`: a Delaunay triangulation of
+  the flattened points with the declared holes (the mouth) left open, thin
+  triangles pruned from the outer edge, and every triangle wound so that its
+  normal points away from the head;
+* :func:`check_surface` lists what is wrong with a triangulation, as one-line
+  messages in a :class:`SurfaceReport`;
+* :func:`triangle_quality` gives each triangle's smallest angle.
+
+Outward conventions: for a cylinder, away from the axis; for a sphere, away
+from the centre; for a plane, away from the centre of curvature of the points
+(the side they bulge toward), or toward -Z, the way the templates' faces
+look, when the points are flat.
+
+The 2D parametrisations are oriented so that a triangle that turns
+counter-clockwise in 2D has an outward normal in 3D.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from facemesh._validation import as_indices, as_points
+from facemesh.errors import FacemeshError
+
+__all__ = [
+    "KINDS",
+    "Projection",
+    "SurfaceQuality",
+    "Surface",
+    "SurfaceReport",
+    "fit_projection",
+    "triangulate",
+    "check_surface",
+    "triangle_quality",
+]
+
+KINDS = ("plane", "cylinder", "sphere")
+#: Parameters of each shape beyond position: plane 3, sphere 4, cylinder 5.
+_N_PARAMS = {"plane": 3, "sphere": 4, "cylinder": 5}
+_UP = np.array([0.0, 1.0, 0.0])
+_FRONT = np.array([0.0, 0.0, -1.0])  # the way the templates' faces look
+_DASH = "\u2013"
+
+
+# --------------------------------------------------------------------------
+# small helpers
+# --------------------------------------------------------------------------
+def _unit(v, axis=-1):
+    n = np.linalg.norm(v, axis=axis, keepdims=True)
+    return np.divide(v, n, out=np.zeros_like(v, dtype=float), where=n > 0)
+
+
+def _tangent_frame(normal):
+    """``u, v`` spanning the plane normal to ``normal``, ``v`` as close to +Y
+    as possible and ``u × v = normal``."""
+    v = _UP - (_UP @ normal) * normal
+    if np.linalg.norm(v) < 1e-6:
+        v = _FRONT - (_FRONT @ normal) * normal
+    v = v / np.linalg.norm(v)
+    u = np.cross(v, normal)
+    return u, v
+
+
+def _perpendicular_basis(d):
+    """Any two unit vectors completing ``d`` to an orthonormal basis."""
+    a = np.eye(3)[int(np.argmin(np.abs(d)))]
+    p1 = _unit(np.cross(d, a))
+    p2 = np.cross(d, p1)
+    return p1, p2
+
+
+def _check_points(points, name="points") -> np.ndarray:
+    X = as_points(points, name, ndim=2, allow_nan=False)
+    n = len(X)
+    if n < 3:
+        raise FacemeshError(f"need at least 3 non-collinear points; got {n}")
+    s = np.linalg.svd(X - X.mean(axis=0), compute_uv=False)
+    if s[0] == 0:
+        raise FacemeshError(f"need at least 3 non-collinear points; got {n} coincident points")
+    if s[1] <= 1e-9 * s[0]:
+        raise FacemeshError(f"need at least 3 non-collinear points; got {n} collinear points")
+    return X
+
+
+def _extent(X) -> float:
+    return float(np.linalg.norm(X.max(axis=0) - X.min(axis=0)))
+
+
+def _namer(labels, n):
+    if labels is None:
+        return lambda i: str(int(i))
+    labels = [str(x) for x in labels]
+    if len(labels) != n:
+        raise FacemeshError(f"labels must name every point ({n}); got {len(labels)}")
+    return lambda i: labels[int(i)]
+
+
+def _check_holes(holes, n, labels=None) -> list[np.ndarray]:
+    """Holes as index arrays; entries may be labels when ``labels`` is given."""
+    out = []
+    lookup = None if labels is None else {str(x): i for i, x in enumerate(labels)}
+    for h, loop in enumerate(holes):
+        idx = []
+        for x in loop:
+            if isinstance(x, str):
+                if lookup is None or x not in lookup:
+                    raise FacemeshError(f"hole {h} names unknown vertex {x!r}")
+                idx.append(lookup[x])
+            else:
+                idx.append(int(x))
+        idx = np.asarray(idx, dtype=np.int64)
+        if len(idx) < 3:
+            raise FacemeshError(f"hole {h} must list at least 3 vertices; got {len(idx)}")
+        if idx.min() < 0 or idx.max() >= n:
+            raise FacemeshError(f"hole {h} must index 0..{n - 1}; got {idx.min()}..{idx.max()}")
+        if len(np.unique(idx)) != len(idx):
+            raise FacemeshError(f"hole {h} lists a vertex twice")
+        out.append(idx)
+    return out
+
+
+def _orient2d(a, b, c):
+    """Twice the signed area of 2D triangles ``abc`` (broadcasting)."""
+    return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (
+        c[..., 0] - a[..., 0]
+    )
+
+
+def _segments_cross(p1, p2, q1, q2):
+    """Whether segments ``p1p2`` and ``q1q2`` cross at a point inside both."""
+    d1 = _orient2d(q1, q2, p1)
+    d2 = _orient2d(q1, q2, p2)
+    d3 = _orient2d(p1, p2, q1)
+    d4 = _orient2d(p1, p2, q2)
+    return (d1 * d2 < 0) & (d3 * d4 < 0)
+
+
+def _in_polygon(pts, poly):
+    """(m,) bool: whether 2D ``pts`` are inside the polygon ``poly`` (even-odd)."""
+    x, y = pts[:, 0:1], pts[:, 1:2]
+    x1, y1 = poly[:, 0], poly[:, 1]
+    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
+    crosses = (y1 > y) != (y2 > y)
+    dy = np.where(y2 == y1, 1.0, y2 - y1)
+    xint = x1 + (y - y1) * (x2 - x1) / dy
+    return ((crosses & (x < xint)).sum(axis=1) % 2) == 1
+
+
+def _edges(tris):
+    """(3T, 2) directed edges of ``tris``, triangle by triangle."""
+    return tris[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+
+
+def _undirected(tris):
+    """Unique sorted edges, the index of each directed edge into them, counts."""
+    e = np.sort(_edges(tris), axis=1)
+    uniq, inverse, counts = np.unique(e, axis=0, return_inverse=True, return_counts=True)
+    return uniq, inverse.reshape(-1), counts
+
+
+# --------------------------------------------------------------------------
+# projection
+# --------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Projection:
+    """A shape fitted to points, and the 2D parametrisation it gives.
+
+    Parameters
+    ----------
+    kind : {"plane", "cylinder", "sphere"}
+        The shape.
+    parameters : dict
+        ``plane``: ``origin`` (3,), ``normal`` (3,) outward, ``u`` and ``v``
+        (3,) in-plane axes (``v`` toward +Y, ``u × v = normal``).
+        ``cylinder``: ``point`` (3,) on the axis (level with the centroid),
+        ``axis`` (3,) unit (toward +Y), ``radius`` float, ``u`` (3,) the
+        radial direction through the centroid, where the arc coordinate is 0.
+        ``sphere``: ``centre`` (3,), ``radius`` float, ``pole`` (3,) the
+        direction of the centroid from the centre, ``u`` and ``v`` (3,)
+        tangent axes at the pole (``u × v = pole``).
+    rms : float
+        Root-mean-square distance of the points from the shape, metres.
+    candidates : dict of str to float
+        The rms of every shape tried.
+    """
+
+    kind: str
+    parameters: dict
+    rms: float
+    candidates: dict = field(default_factory=dict)
+
+    def project(self, points) -> np.ndarray:
+        """Flatten points to 2D.
+
+        Parameters
+        ----------
+        points : (n, 3) float
+            Positions, metres.
+
+        Returns
+        -------
+        (n, 2) float
+            plane: in-plane coordinates ``(u, v)``; cylinder: ``(arc length
+            around the axis, height along it)``; sphere: azimuthal
+            equidistant coordinates about the pole (angle × radius). A
+            counter-clockwise 2D triangle has an outward 3D normal.
+        """
+        X = as_points(points, "points", ndim=2, allow_nan=False)
+        p = self.parameters
+        if self.kind == "plane":
+            w = X - p["origin"]
+            return np.column_stack([w @ p["u"], w @ p["v"]])
+        if self.kind == "cylinder":
+            d, e0 = p["axis"], p["u"]
+            e1 = np.cross(d, e0)
+            w = X - p["point"]
+            h = w @ d
+            radial = w - h[:, None] * d
+            theta = np.arctan2(radial @ e1, radial @ e0)
+            return np.column_stack([p["radius"] * theta, h])
+        if self.kind == "sphere":
+            w = _unit(X - p["centre"])
+            c = np.clip(w @ p["pole"], -1.0, 1.0)
+            t = _unit(w - c[:, None] * p["pole"])
+            a = p["radius"] * np.arccos(c)
+            return np.column_stack([a * (t @ p["u"]), a * (t @ p["v"])])
+        raise FacemeshError(f"unknown projection kind {self.kind!r}")  # pragma: no cover
+
+    def outward(self, points) -> np.ndarray:
+        """(n, 3) unit normals of the fitted shape nearest the points, pointing
+        away from the head."""
+        X = as_points(points, "points", ndim=2, allow_nan=False)
+        p = self.parameters
+        if self.kind == "plane":
+            return np.tile(p["normal"], (len(X), 1))
+        if self.kind == "cylinder":
+            w = X - p["point"]
+            return _unit(w - (w @ p["axis"])[:, None] * p["axis"])
+        return _unit(X - p["centre"])
+
+    def residuals(self, points) -> np.ndarray:
+        """(n,) signed distance of points from the shape, positive outward."""
+        X = as_points(points, "points", ndim=2, allow_nan=False)
+        p = self.parameters
+        if self.kind == "plane":
+            return (X - p["origin"]) @ p["normal"]
+        if self.kind == "cylinder":
+            w = X - p["point"]
+            return np.linalg.norm(w - (w @ p["axis"])[:, None] * p["axis"], axis=1) - p["radius"]
+        return np.linalg.norm(X - p["centre"], axis=1) - p["radius"]
+
+
+def _fit_plane(X):
+    c = X.mean(axis=0)
+    _, _, vt = np.linalg.svd(X - c, full_matrices=True)
+    n = vt[2]
+    s, t = (X - c) @ vt[0], (X - c) @ vt[1]
+    h = (X - c) @ n
+    bulge = 0.0
+    if len(X) >= 6:
+        A = np.column_stack([np.ones_like(s), s, t, s * s + t * t])
+        coef = np.linalg.lstsq(A, h, rcond=None)[0]
+        noise = np.sqrt(np.mean((A @ coef - h) ** 2))
+        # sagitta of the paraboloid across the patch: it must stand out of
+        # the noise and be more than rounding error
+        sag = coef[3] * (s * s + t * t).max()
+        if abs(sag) > max(3 * noise, 1e-6 * _extent(X)):
+            bulge = -np.sign(sag)  # k < 0: the points bulge toward +n
+    if bulge < 0 or (bulge == 0 and n @ _FRONT < 0):
+        n = -n
+    u, v = _tangent_frame(n)
+    rms = float(np.sqrt(np.mean(((X - c) @ n) ** 2)))
+    return {"origin": c, "normal": n, "u": u, "v": v}, rms
+
+
+def _fit_cylinder(X):
+    from scipy.optimize import least_squares
+
+    c = X.mean(axis=0)
+    _, _, vt = np.linalg.svd(X - c, full_matrices=True)
+    starts = [vt[0], vt[1]]
+    if all(abs(_UP @ d) < 0.99 for d in starts):
+        starts.append(_UP)
+    best = None
+    for d0 in starts:
+        p1, p2 = _perpendicular_basis(d0)
+        a, b = (X - c) @ p1, (X - c) @ p2
+        A = np.column_stack([2 * a, 2 * b, np.ones_like(a)])
+        ca, cb, k = np.linalg.lstsq(A, a * a + b * b, rcond=None)[0]
+        r2 = k + ca * ca + cb * cb
+        if not np.isfinite(r2) or r2 <= 0:
+            continue
+
+        def residual(q, d0=d0, p1=p1, p2=p2):
+            d = _unit(d0 + q[0] * p1 + q[1] * p2)
+            w = X - (c + q[2] * p1 + q[3] * p2)
+            w = w - (w @ d)[:, None] * d
+            return np.linalg.norm(w, axis=1) - q[4]
+
+        q0 = np.array([0.0, 0.0, ca, cb, np.sqrt(r2)])
+        sol = least_squares(residual, q0, x_scale="jac", method="lm")
+        rms = float(np.sqrt(np.mean(sol.fun**2)))
+        if sol.x[4] > 0 and (best is None or rms < best[0]):
+            d = _unit(d0 + sol.x[0] * p1 + sol.x[1] * p2)
+            best = (rms, d, c + sol.x[2] * p1 + sol.x[3] * p2, float(sol.x[4]))
+    if best is None:
+        return None, np.inf
+    rms, d, P, r = best
+    if d @ _UP < 0 or (abs(d @ _UP) < 1e-12 and d[0] < 0):
+        d = -d
+    P = P + ((c - P) @ d) * d  # the foot of the centroid on the axis
+    e0 = c - P
+    if np.linalg.norm(e0) < 1e-12 * max(r, 1e-300):
+        e0 = _perpendicular_basis(d)[0]
+    e0 = _unit(e0)
+    return {"point": P, "axis": d, "radius": r, "u": e0}, rms
+
+
+def _fit_sphere(X):
+    from scipy.optimize import least_squares
+
+    c = X.mean(axis=0)
+    Y = X - c
+    A = np.column_stack([2 * Y, np.ones(len(Y))])
+    sol = np.linalg.lstsq(A, (Y * Y).sum(axis=1), rcond=None)[0]
+    C0, k = sol[:3], sol[3]
+    r2 = k + C0 @ C0
+    if not np.isfinite(r2) or r2 <= 0:
+        return None, np.inf
+
+    def residual(q):
+        return np.linalg.norm(Y - q[:3], axis=1) - q[3]
+
+    res = least_squares(residual, np.r_[C0, np.sqrt(r2)], x_scale="jac", method="lm")
+    C, r = c + res.x[:3], float(abs(res.x[3]))
+    rms = float(np.sqrt(np.mean((np.linalg.norm(X - C, axis=1) - r) ** 2)))
+    pole = c - C
+    if np.linalg.norm(pole) < 1e-12 * max(r, 1e-300):
+        pole = _FRONT.copy()
+    pole = _unit(pole)
+    u, v = _tangent_frame(pole)
+    return {"centre": C, "radius": r, "pole": pole, "u": u, "v": v}, rms
+
+
+def fit_projection(points, *, kinds=KINDS, penalty: float = 1.5) -> Projection:
+    """Fit a plane, cylinder or sphere to points and choose the simplest good one.
+
+    Each shape is fitted by least squares (the plane by SVD, the others by
+    :func:`scipy.optimize.least_squares` from algebraic starts). A shape with
+    more parameters (plane 3 < sphere 4 < cylinder 5) is chosen only when it
+    lowers the rms distance by more than ``penalty`` per extra parameter: the
+    chosen shape minimises ``rms * penalty ** (parameters - 3)``. A curved
+    shape needs at least two more points than it has parameters (sphere 6,
+    cylinder 7) and is skipped below that.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Positions, metres; at least 3, not all on one line.
+    kinds : sequence of {"plane", "cylinder", "sphere"}
+        The shapes to try.
+    penalty : float
+        Factor by which each extra parameter must reduce the rms; >= 1.
+
+    Returns
+    -------
+    Projection
+        The chosen fit; ``candidates`` holds the rms of every shape tried.
+
+    Raises
+    ------
+    FacemeshError
+        On fewer than 3 or collinear points, an unknown kind, or too few
+        points for every kind asked for.
+    """
+    X = _check_points(points)
+    kinds = (kinds,) if isinstance(kinds, str) else tuple(kinds)
+    bad = [k for k in kinds if k not in KINDS]
+    if bad or not kinds:
+        raise FacemeshError(f"kinds must be taken from {KINDS}; got {bad[0] if bad else 'none'!r}")
+    if not penalty >= 1:
+        raise FacemeshError(f"penalty must be at least 1; got {penalty}")
+    n = len(X)
+    floor = 1e-9 * _extent(X)
+    fits, skipped = {}, []
+    for kind in dict.fromkeys(kinds):
+        if kind != "plane" and n < _N_PARAMS[kind] + 2:
+            skipped.append(kind)
+            continue
+        fitter = {"plane": _fit_plane, "cylinder": _fit_cylinder, "sphere": _fit_sphere}[kind]
+        params, rms = fitter(X)
+        if params is not None:
+            fits[kind] = (params, rms)
+    if not fits:
+        need = min(_N_PARAMS[k] + 2 for k in skipped) if skipped else 3
+        raise FacemeshError(f"a {' or '.join(skipped)} fit needs at least {need} points; got {n}")
+
+    def score(kind):
+        return max(fits[kind][1], floor) * penalty ** (_N_PARAMS[kind] - 3)
+
+    kind = min(fits, key=lambda k: (score(k), _N_PARAMS[k]))
+    return Projection(
+        kind=kind,
+        parameters=fits[kind][0],
+        rms=float(fits[kind][1]),
+        candidates={k: float(v[1]) for k, v in fits.items()},
+    )
+
+
+# --------------------------------------------------------------------------
+# triangulation
+# --------------------------------------------------------------------------
+def triangle_quality(points, triangles) -> np.ndarray:
+    """Smallest interior angle of each triangle, in 3D.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Positions.
+    triangles : (T, 3) int
+        Triangles into ``points``.
+
+    Returns
+    -------
+    (T,) float
+        Degrees; 0 for a degenerate triangle.
+    """
+    X = as_points(points, "points", ndim=2, allow_nan=False)
+    tris = as_indices(triangles, "triangles", columns=3, upper=len(X))
+    P = X[tris]  # (T, 3, 3)
+    angles = []
+    for i in range(3):
+        a = P[:, (i + 1) % 3] - P[:, i]
+        b = P[:, (i + 2) % 3] - P[:, i]
+        na, nb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+        ok = (na > 0) & (nb > 0)
+        cos = np.where(ok, (a * b).sum(axis=1) / np.where(ok, na * nb, 1.0), 1.0)
+        ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        angles.append(np.where(ok, ang, 0.0))
+    return np.min(angles, axis=0) if len(tris) else np.zeros(0)
+
+
+@dataclass(frozen=True, eq=False)
+class SurfaceQuality:
+    """How good a triangulation is.
+
+    Parameters
+    ----------
+    min_angle : float
+        Smallest angle of any triangle, degrees (3D).
+    min_angles : (T,) float
+        Smallest angle of each triangle, degrees.
+    n_slivers : int
+        Triangles whose smallest angle is below the sliver threshold.
+    n_removed : int
+        Triangles pruned from the outer edge.
+    n_in_holes : int
+        Triangles dropped because they lay in a hole.
+    n_ears : int
+        Hole-edge triangles kept so that a vertex stays on the surface (see
+        ``keep_boundary_ears`` of :func:`triangulate`).
+    """
+
+    min_angle: float
+    min_angles: np.ndarray
+    n_slivers: int
+    n_removed: int
+    n_in_holes: int
+    n_ears: int = 0
+
+
+@dataclass(frozen=True, eq=False)
+class Surface:
+    """A triangulated surface through points.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        The vertices, metres.
+    triangles : (T, 3) int
+        Triangles into ``points``, counter-clockwise seen from outside.
+    projection : Projection
+        The fit used to flatten the points.
+    quality : SurfaceQuality
+        Angles and counts.
+    """
+
+    points: np.ndarray
+    triangles: np.ndarray
+    projection: Projection
+    quality: SurfaceQuality
+
+    def to_trimesh(self):
+        """The surface as a :class:`trimesh.Trimesh` (vertices kept as given)."""
+        import trimesh
+
+        return trimesh.Trimesh(self.points, self.triangles, process=False)
+
+
+def _ccw(tris, uv):
+    tris = np.array(tris, dtype=np.int64).reshape(-1, 3)
+    if len(tris):
+        neg = _orient2d(uv[tris[:, 0]], uv[tris[:, 1]], uv[tris[:, 2]]) < 0
+        tris[neg] = tris[neg][:, [0, 2, 1]]
+    return tris
+
+
+def _recover_edge(tris, uv, a, b, name):
+    """Flip edges of a 2D triangulation until edge ``ab`` is in it (Sloan 1993)."""
+    tris = [list(t) for t in tris]
+
+    def edge_map():
+        m = {}
+        for ti, t in enumerate(tris):
+            for i in range(3):
+                m.setdefault(frozenset((t[i], t[(i + 1) % 3])), []).append(ti)
+        return m
+
+    m = edge_map()
+    if frozenset((a, b)) in m:
+        return tris
+    pa, pb = uv[a], uv[b]
+    queue = [e for e in m if a not in e and b not in e and _segments_cross(pa, pb, *uv[list(e)])]
+    if not queue:
+        raise FacemeshError(f"hole edge {name(a)}{_DASH}{name(b)} passes through another vertex")
+    limit = 50 * (len(queue) + 1) ** 2 + 100
+    while queue:
+        limit -= 1
+        if limit < 0:
+            raise FacemeshError(f"cannot fit hole edge {name(a)}{_DASH}{name(b)} into the triangulation")
+        e = queue.pop(0)
+        p, q = tuple(e)
+        owners = m.get(e, [])
+        if len(owners) != 2:
+            raise FacemeshError(f"cannot fit hole edge {name(a)}{_DASH}{name(b)} into the triangulation")
+        t1, t2 = owners
+        r = next(v for v in tris[t1] if v not in e)
+        s = next(v for v in tris[t2] if v not in e)
+        if not _segments_cross(uv[r], uv[s], uv[p], uv[q]):
+            queue.append(e)  # not a convex quadrilateral yet
+            continue
+        tris[t1], tris[t2] = [r, s, p], [s, r, q]
+        m = edge_map()
+        new = frozenset((r, s))
+        if a not in new and b not in new and _segments_cross(pa, pb, uv[r], uv[s]):
+            queue.append(new)
+    return tris
+
+
+def _crosses_hole(tris, uv, loop):
+    """(T,) bool: triangles that overlap the polygon of ``loop`` in 2D."""
+    poly = uv[loop]
+    T = len(tris)
+    if T == 0:
+        return np.zeros(0, bool)
+    inside = _in_polygon(uv[tris].mean(axis=1), poly)
+    # an edge that crosses a loop edge
+    E = _edges(tris)  # (3T, 2)
+    L = np.column_stack([loop, np.roll(loop, -1)])  # (K, 2)
+    share = (E[:, None, 0:1] == L[None, :, :]).any(-1) | (E[:, None, 1:2] == L[None, :, :]).any(-1)
+    cross = _segments_cross(uv[E[:, None, 0]], uv[E[:, None, 1]], uv[L[None, :, 0]], uv[L[None, :, 1]])
+    cross &= ~share
+    inside |= cross.any(axis=1).reshape(T, 3).any(axis=1)
+    # a chord between two loop vertices that runs inside the polygon
+    on = np.isin(E, loop).all(axis=1)
+    if on.any():
+        pos = {int(v): i for i, v in enumerate(loop)}
+        k = len(loop)
+        i0 = np.array([pos.get(int(v), -1) for v in E[:, 0]])
+        i1 = np.array([pos.get(int(v), -1) for v in E[:, 1]])
+        gap = np.abs(i0 - i1)
+        chord = on & (gap != 1) & (gap != k - 1)
+        if chord.any():
+            mid = uv[E[chord]].mean(axis=1)
+            hit = np.zeros(len(E), bool)
+            hit[np.flatnonzero(chord)] = _in_polygon(mid, poly)
+            inside |= hit.reshape(T, 3).any(axis=1)
+    return inside
+
+
+def _ear_positions(tris, loop):
+    """(T,) int: for a triangle made of three consecutive loop vertices, the
+    loop position of the middle one; -1 otherwise."""
+    k = len(loop)
+    pos = {int(v): i for i, v in enumerate(loop)}
+    out = np.full(len(tris), -1)
+    for ti, t in enumerate(tris):
+        if all(int(v) in pos for v in t):
+            ps = sorted(pos[int(v)] for v in t)
+            for j in range(3):
+                mid = ps[j]
+                if {(mid - 1) % k, mid, (mid + 1) % k} == set(ps):
+                    out[ti] = mid
+    return out
+
+
+def _fans(tris, n):
+    """(n,) int: number of separate fans of triangles around each vertex."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    T = len(tris)
+    if T == 0:
+        return np.zeros(n, int)
+    E = _edges(tris)
+    corner_a = np.arange(3 * T)  # corner of E[:, 0] is (t, i)
+    corner_b = (np.arange(3 * T) // 3) * 3 + (np.arange(3 * T) % 3 + 1) % 3
+    key = np.sort(E, axis=1)
+    _, inv, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    order = np.argsort(inv, kind="stable")
+    two = counts[inv[order]] == 2
+    o = order[two].reshape(-1, 2)  # pairs of directed edges on one undirected edge
+    i, j = o[:, 0], o[:, 1]
+    same = E[i, 0] == E[j, 0]
+    rows = np.r_[corner_a[i], corner_b[i]]
+    cols = np.r_[np.where(same, corner_a[j], corner_b[j]), np.where(same, corner_b[j], corner_a[j])]
+    g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * T, 3 * T))
+    _, lab = connected_components(g, directed=False)
+    vert = tris.reshape(-1)
+    pairs = np.unique(np.column_stack([vert, lab]), axis=0)
+    return np.bincount(pairs[:, 0], minlength=n)
+
+
+def _components(tris, n):
+    """Labels of vertex-connected pieces (unused vertices get -1) and count."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    E = _edges(tris)
+    g = coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n))
+    _, lab = connected_components(g, directed=False)
+    used = np.zeros(n, bool)
+    used[tris.reshape(-1)] = True
+    lab = np.where(used, lab, -1)
+    pieces = np.unique(lab[used])
+    remap = {int(p): i for i, p in enumerate(pieces)}
+    lab = np.array([remap.get(int(x), -1) for x in lab])
+    return lab, len(pieces)
+
+
+def triangulate(
+    points,
+    *,
+    holes=(),
+    min_angle_deg: float = 15.0,
+    max_edge_ratio: float = 2.5,
+    kinds=KINDS,
+    projection: Projection | None = None,
+    keep_boundary_ears: bool = True,
+    labels=None,
+) -> Surface:
+    """Triangulate points into one outward-wound surface with holes left open.
+
+    1. Flatten the points with :func:`fit_projection` (or ``projection``).
+    2. Delaunay-triangulate the 2D points (:class:`scipy.spatial.Delaunay`)
+       and flip edges until every hole edge is an edge of the triangulation.
+    3. Drop the triangles that lie in a hole: centroid inside the hole
+       polygon, or an edge that crosses it.
+    4. Prune the outer edge: repeatedly remove the worst triangle on the
+       outer boundary whose smallest 3D angle is below ``min_angle_deg`` or
+       whose boundary edge is longer than ``max_edge_ratio`` times the
+       median edge, as long as every vertex keeps a triangle and no vertex
+       becomes a pinch point between two fans.
+    5. Wind every triangle counter-clockwise in 2D, i.e. outward in 3D.
+
+    When part of a hole's loop lies on the outer boundary (the mouth of a
+    layout with no marker below the lower lip), a loop vertex can be left
+    with no triangle outside the hole. With ``keep_boundary_ears`` the
+    triangle made of that vertex and its two loop neighbours (an ear of the
+    hole, e.g. the lower lip's ``RLipLow–CLipLow–LLipLow``) is kept so that
+    the vertex stays on the surface; it touches the rest of the surface only
+    at its two outer corners. :func:`check_surface` reports it as a warning.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Positions, metres; every point becomes a vertex.
+    holes : sequence of sequence of int
+        Loops of vertex indices (in loop order) bounding holes, e.g. the
+        mouth. Labels may be given instead of indices when ``labels`` is.
+    min_angle_deg : float
+        Outer triangles with a smaller angle than this are pruned.
+    max_edge_ratio : float
+        Outer triangles with a boundary edge longer than this many median
+        edge lengths are pruned.
+    kinds : sequence of str
+        Shapes :func:`fit_projection` may choose from.
+    projection : Projection, optional
+        Use this fit instead of fitting one.
+    keep_boundary_ears : bool
+        Keep an ear of a hole when it is a vertex's only possible triangle.
+    labels : sequence of str, optional
+        Vertex names for messages (and for ``holes``).
+
+    Returns
+    -------
+    Surface
+
+    Raises
+    ------
+    FacemeshError
+        On bad points (fewer than 3, collinear, coincident), bad holes, a
+        point inside a hole, or when no valid surface results.
+    """
+    from scipy.spatial import Delaunay, QhullError
+
+    X = _check_points(points)
+    n = len(X)
+    name = _namer(labels, n)
+    loops = _check_holes(holes, n, labels)
+    ext = _extent(X)
+    d2 = ((X[:, None] - X[None]) ** 2).sum(-1)
+    d2[np.diag_indices(n)] = np.inf
+    i, j = np.unravel_index(np.argmin(d2), d2.shape)
+    if np.sqrt(d2[i, j]) <= 1e-9 * ext:
+        raise FacemeshError(f"points {name(min(i, j))} and {name(max(i, j))} coincide")
+    proj = projection if projection is not None else fit_projection(X, kinds=kinds)
+    uv = proj.project(X)
+    try:
+        dt = Delaunay(uv)
+    except QhullError:
+        raise FacemeshError("the points flatten onto a line; cannot triangulate them") from None
+    if len(dt.coplanar):
+        k = int(dt.coplanar[0, 0])
+        raise FacemeshError(f"point {name(k)} flattens onto another point; cannot triangulate it")
+    tris = [list(t) for t in dt.simplices]
+    for loop in loops:
+        for a, b in zip(loop, np.roll(loop, -1)):
+            tris = _recover_edge(tris, uv, int(a), int(b), name)
+    tris = _ccw(tris, uv)
+    # drop what lies in the holes
+    in_hole = np.zeros(len(tris), bool)
+    for loop in loops:
+        in_hole |= _crosses_hole(tris, uv, loop)
+    candidates_ears = tris[in_hole]
+    tris = tris[~in_hole]
+    n_in_holes = int(in_hole.sum())
+    on_loop = np.zeros(n, bool)
+    for loop in loops:
+        on_loop[loop] = True
+    used = np.zeros(n, bool)
+    used[tris.reshape(-1)] = True
+    lost = np.flatnonzero(~used & ~on_loop)
+    if len(lost):
+        raise FacemeshError(f"point {name(lost[0])} lies inside a hole")
+
+    # prune the outer boundary
+    hole_edges = set()
+    for loop in loops:
+        for a, b in zip(loop, np.roll(loop, -1)):
+            hole_edges.add((min(a, b), max(a, b)))
+    n_removed = 0
+    while len(tris) > 1:
+        uniq, inv, counts = _undirected(tris)
+        E3 = inv.reshape(-1, 3)
+        elen = np.linalg.norm(X[uniq[:, 0]] - X[uniq[:, 1]], axis=1)
+        med = float(np.median(elen))
+        outer = (counts == 1) & np.array([(int(a), int(b)) not in hole_edges for a, b in uniq])
+        on_outer = outer[E3]  # (T, 3)
+        angles = triangle_quality(X, tris)
+        long_edge = (on_outer & (elen[E3] > max_edge_ratio * med)).any(axis=1)
+        bad = on_outer.any(axis=1) & ((angles < min_angle_deg) | long_edge)
+        if not bad.any():
+            break
+        fans_now = _fans(tris, n)
+        order = np.flatnonzero(bad)
+        ratio = np.where(long_edge, elen[E3].max(axis=1) / med, 0.0)
+        order = order[np.lexsort((angles[order], -ratio[order]))]
+        for t in order:
+            keep = np.ones(len(tris), bool)
+            keep[t] = False
+            rest = tris[keep]
+            counts_v = np.bincount(rest.reshape(-1), minlength=n)
+            if (counts_v[tris[t]] == 0).any():
+                continue
+            if (_fans(rest, n)[tris[t]] > fans_now[tris[t]]).any():
+                continue
+            if _components(rest, n)[1] != 1:
+                continue
+            tris = rest
+            n_removed += 1
+            break
+        else:
+            break
+
+    # ears of holes that lie along the outer boundary
+    n_ears = 0
+    if keep_boundary_ears and len(candidates_ears):
+        used = np.zeros(n, bool)
+        used[tris.reshape(-1)] = True
+        for loop in loops:
+            k = len(loop)
+            for pos in range(k):
+                v = loop[pos]
+                if used[v]:
+                    continue
+                ear = np.array([loop[(pos - 1) % k], v, loop[(pos + 1) % k]])
+                area = _orient2d(uv[ear[0]], uv[ear[1]], uv[ear[2]])
+                if not _in_polygon(uv[ear].mean(axis=0)[None], uv[loop])[0]:
+                    continue  # a reflex corner: its "ear" would lie outside the hole
+                others = np.setdiff1d(np.arange(n), ear)
+                if len(others):
+                    o = uv[others]
+                    ccw = _ccw([ear], uv)[0]
+                    a, b, c = uv[ccw[0]], uv[ccw[1]], uv[ccw[2]]
+                    inside = (
+                        (_orient2d(a, b, o) > 0) & (_orient2d(b, c, o) > 0) & (_orient2d(c, a, o) > 0)
+                    )
+                    if inside.any():
+                        continue
+                if area == 0:
+                    continue
+                tris = np.vstack([tris, _ccw([ear], uv)])
+                used[ear] = True
+                n_ears += 1
+    tris = _ccw(tris, uv)
+
+    report = check_surface(X, tris, holes=loops, labels=labels, projection=proj, sliver_deg=min_angle_deg)
+    if report.problems:
+        raise FacemeshError(f"could not build a valid surface: {report.problems[0]}")
+    angles = triangle_quality(X, tris)
+    quality = SurfaceQuality(
+        min_angle=float(angles.min()),
+        min_angles=angles,
+        n_slivers=int((angles < min_angle_deg).sum()),
+        n_removed=n_removed,
+        n_in_holes=n_in_holes,
+        n_ears=n_ears,
+    )
+    return Surface(points=X, triangles=tris, projection=proj, quality=quality)
+
+
+# --------------------------------------------------------------------------
+# checking
+# --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SurfaceReport:
+    """What :func:`check_surface` found.
+
+    Parameters
+    ----------
+    problems : list of str
+        Defects that make the surface unusable, one line each.
+    warnings : list of str
+        Things worth a look (thin triangles, pinch vertices, kept ears).
+    """
+
+    problems: list
+    warnings: list
+
+    @property
+    def ok(self) -> bool:
+        """True when there are no problems."""
+        return not self.problems
+
+    def __str__(self) -> str:
+        lines = [f"problem: {p}" for p in self.problems] + [f"warning: {w}" for w in self.warnings]
+        return "\n".join(lines) if lines else "surface ok"
+
+
+def check_surface(
+    points,
+    triangles,
+    *,
+    holes=(),
+    labels=None,
+    projection: Projection | None = None,
+    sliver_deg: float = 10.0,
+    max_listed: int = 5,
+) -> SurfaceReport:
+    """Check a triangulated face surface.
+
+    Problems: a vertex in no triangle, a triangle that repeats a vertex or
+    another triangle or has no area, an edge shared by more than two
+    triangles, inconsistent winding, triangles facing into the head, a
+    surface in several pieces, a triangle lying across a hole. Warnings:
+    slivers, pinch vertices (two fans of triangles meeting at one vertex),
+    hole ears kept by :func:`triangulate` at the outer boundary.
+
+    Parameters
+    ----------
+    points : (N, 3) float
+        Vertex positions, metres.
+    triangles : (T, 3) int
+        Triangles into ``points``.
+    holes : sequence of sequence of int or str
+        Hole loops, as vertex indices or (with ``labels``) labels.
+    labels : sequence of str, optional
+        Vertex names used in the messages, e.g. ``edge RLipUp–CLipUp is
+        shared by 3 triangles``; indices are used without them.
+    projection : Projection, optional
+        The fit that tells outward from inward and flattens the holes;
+        fitted to ``points`` when not given.
+    sliver_deg : float
+        Triangles with a smaller angle are reported as slivers.
+    max_listed : int
+        At most this many messages of one kind; the rest are summarised.
+
+    Returns
+    -------
+    SurfaceReport
+    """
+    X = _check_points(points)
+    n = len(X)
+    tris = as_indices(triangles, "triangles", columns=3, upper=n)
+    name = _namer(labels, n)
+    loops = _check_holes(holes, n, labels)
+    problems: list[str] = []
+    warnings: list[str] = []
+
+    def tname(t):
+        return _DASH.join(name(v) for v in t)
+
+    def listed(messages, summary):
+        if len(messages) <= max_listed:
+            return messages
+        return messages[: max_listed - 1] + [summary(len(messages) - max_listed + 1)]
+
+    T = len(tris)
+    if T == 0:
+        return SurfaceReport(problems=["there are no triangles"], warnings=[])
+
+    # vertices
+    used = np.bincount(tris.reshape(-1), minlength=n) > 0
+    msgs = [f"vertex {name(v)} is in no triangle" for v in np.flatnonzero(~used)]
+    problems += listed(msgs, lambda k: f"{k} more vertices are in no triangle")
+
+    # degenerate and repeated triangles
+    rep = (tris[:, 0] == tris[:, 1]) | (tris[:, 1] == tris[:, 2]) | (tris[:, 0] == tris[:, 2])
+    problems += [f"triangle {tname(t)} repeats a vertex" for t in tris[rep]]
+    good = tris[~rep]
+    cross = np.cross(X[good[:, 1]] - X[good[:, 0]], X[good[:, 2]] - X[good[:, 0]])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    flat = area <= 1e-12 * _extent(X) ** 2
+    problems += [f"triangle {tname(t)} has no area" for t in good[flat]]
+    st, first, cnt = np.unique(np.sort(good, axis=1), axis=0, return_index=True, return_counts=True)
+    problems += [f"triangle {tname(good[f])} appears {c} times" for f, c in zip(first, cnt) if c > 1]
+
+    # edges
+    uniq, inv, counts = _undirected(good) if len(good) else (np.zeros((0, 2), int), np.zeros(0, int), [])
+    msgs = [
+        f"edge {name(a)}{_DASH}{name(b)} is shared by {c} triangles"
+        for (a, b), c in zip(uniq, counts)
+        if c > 2
+    ]
+    problems += listed(msgs, lambda k: f"{k} more edges are shared by more than 2 triangles")
+    if len(good):
+        D = _edges(good)
+        du, dcount = np.unique(D, axis=0, return_counts=True)
+        twice = du[dcount > 1]
+        sorted_twice = np.sort(twice, axis=1)
+        manifold_edges = {tuple(e) for e, c in zip(uniq, counts) if c == 2}
+        msgs = []
+        for (a, b), s in zip(twice, sorted_twice):
+            if tuple(s) not in manifold_edges:
+                continue
+            owners = np.flatnonzero(((D[:, 0] == a) & (D[:, 1] == b)).reshape(-1, 3).any(axis=1))
+            msgs.append(
+                f"inconsistent winding: triangles {tname(good[owners[0]])} and "
+                f"{tname(good[owners[1]])} both run edge {name(a)}{_DASH}{name(b)} the same way"
+            )
+        problems += listed(msgs, lambda k: f"{k} more edges are wound inconsistently")
+
+    # outward normals
+    proj = projection if projection is not None else fit_projection(X)
+    ok_tris = good[~flat]
+    if len(ok_tris):
+        normal = np.cross(X[ok_tris[:, 1]] - X[ok_tris[:, 0]], X[ok_tris[:, 2]] - X[ok_tris[:, 0]])
+        out = proj.outward(X[ok_tris].mean(axis=1))
+        inward = (normal * out).sum(axis=1) < 0
+        k = int(inward.sum())
+        if k == len(ok_tris) and k > 1:
+            problems.append(f"all {k} triangles face into the head (winding reversed)")
+        elif k:
+            msgs = [f"triangle {tname(t)} faces into the head" for t in ok_tris[inward]]
+            problems += listed(msgs, lambda m: f"{m} more triangles face into the head")
+
+    # connectivity
+    lab, pieces = _components(good if len(good) else tris, n)
+    if pieces > 1:
+        sizes = np.bincount(lab[lab >= 0])
+        small = np.flatnonzero(lab == int(np.argmin(sizes)))
+        shown = ", ".join(name(v) for v in small[:6]) + (", ..." if len(small) > 6 else "")
+        problems.append(f"surface is not connected: {pieces} pieces; the smallest has {shown}")
+
+    # holes
+    if loops:
+        uv = proj.project(X)
+        for h, loop in enumerate(loops):
+            across = _crosses_hole(good, uv, loop)
+            if not across.any():
+                continue
+            ears = _ear_positions(good, loop)
+            counts_v = np.bincount(good.reshape(-1), minlength=n)
+            for t in np.flatnonzero(across):
+                mid = ears[t]
+                if mid >= 0 and counts_v[loop[mid]] == 1:
+                    v = name(loop[mid])
+                    warnings.append(
+                        f"triangle {tname(good[t])} closes hole {h} along the outer edge; "
+                        f"kept so that {v} stays on the surface"
+                    )
+                else:
+                    problems.append(f"triangle {tname(good[t])} lies across hole {h}")
+
+    # warnings: pinches and slivers
+    fans = _fans(good, n) if len(good) else np.zeros(n, int)
+    warnings += [f"vertex {name(v)} joins {fans[v]} separate fans of triangles" for v in np.flatnonzero(fans > 1)]
+    angles = triangle_quality(X, good) if len(good) else np.zeros(0)
+    msgs = [
+        f"triangle {tname(t)} is a sliver (smallest angle {a:.1f}\u00b0)"
+        for t, a in zip(good, angles)
+        if a < sliver_deg and a > 0
+    ]
+    warnings += listed(msgs, lambda k: f"{k} more slivers")
+    return SurfaceReport(problems=problems, warnings=warnings)

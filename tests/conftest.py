@@ -1,0 +1,50 @@
+"""Fixtures: synthetic captures from the package's own generator, and the
+real shared captures when ``../shared`` is present (tests skip otherwise)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from facemesh.synthetic import synthesize
+
+HERE = Path(__file__).parent
+SHARED = HERE.resolve().parent.parent / "shared"
+DATA = SHARED / "data" / "optitrack-face-2020"
+SCORER = SHARED / "bench" / "score.py"
+
+
+def shared_takes(with_labels: bool = False) -> list[str]:
+    """Names of the shared takes (only those with ground truth if asked)."""
+    if not DATA.is_dir():
+        return []
+    takes = sorted(p.stem for p in DATA.glob("*.csv"))
+    if with_labels:
+        takes = [t for t in takes if (DATA / "labels" / f"{t}.json").exists()]
+    return takes
+
+
+def load_truth(take: str, labels: list[str]) -> np.ndarray:
+    """(F, N) capture column per label, in the order of ``labels``."""
+    d = json.loads((DATA / "labels" / f"{take}.json").read_text())
+    return np.array([d["columns"][l] for l in labels], dtype=np.int64).T
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    if not DATA.is_dir():
+        pytest.skip("../shared/data/optitrack-face-2020 is absent")
+    return DATA
+
+
+@pytest.fixture(scope="session")
+def synthetic19():
+    return synthesize("face19", frames=1500, seed=1, occlusion=0.0, far_ghosts=1)
+
+
+@pytest.fixture(scope="session")
+def synthetic14():
+    return synthesize("face14", frames=1500, seed=2, occlusion=0.0, far_ghosts=1)

@@ -1,0 +1,76 @@
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from facemesh.errors import FacemeshError, RegistrationError
+from facemesh.register import assign, register, similarity_fit
+from facemesh.synthetic import synthesize
+from facemesh.template import load_template
+
+
+def test_similarity_fit_recovers_transform_and_never_mirrors():
+    rng = np.random.default_rng(0)
+    src = rng.normal(size=(12, 3))
+    R = Rotation.random(random_state=1).as_matrix()
+    dst = 1.7 * src @ R.T + [1, 2, 3]
+    T = similarity_fit(src, dst)
+    np.testing.assert_allclose(T.rotation, R, atol=1e-9)
+    assert T.scale == pytest.approx(1.7)
+    np.testing.assert_allclose(T.apply(src), dst, atol=1e-9)
+    mirrored = src * [-1, 1, 1]
+    T = similarity_fit(src, mirrored)
+    assert np.linalg.det(T.rotation) == pytest.approx(1.0)
+    assert np.abs(T.apply(src) - mirrored).max() > 0.1
+
+
+def test_similarity_fit_rejects_bad_shapes():
+    with pytest.raises(FacemeshError, match=r"source must be a \(N, 3\) float array; got shape \(4, 2\)"):
+        similarity_fit(np.zeros((4, 2)), np.zeros((4, 3)))
+
+
+def test_assign_leaves_far_points_and_missing_markers_unassigned():
+    pred = np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0.0]])
+    pts = np.array([[1.01, 0, 0], [5, 5, 5], [0.02, 0, 0]])
+    a = assign(pred, pts, gate=0.1)
+    np.testing.assert_array_equal(a, [2, 0, -1])
+
+
+@pytest.mark.parametrize("name", ["face14", "face19"])
+@pytest.mark.parametrize("seed", range(6))
+def test_register_any_orientation_with_ghosts_and_missing(name, seed):
+    syn = synthesize(name, frames=120, seed=seed, far_ghosts=2, start_expression=["open", "smile", None][seed % 3])
+    rng = np.random.default_rng(seed)
+    f = 3
+    pts = syn.capture.points[f]
+    truth = syn.truth[f].copy()
+    drop = rng.choice(syn.template.n_labels, 2, replace=False)  # two markers missing
+    pts = pts.copy()
+    pts[truth[drop]] = np.nan
+    truth[drop] = -1
+    R = Rotation.random(random_state=seed).as_matrix()
+    perm = rng.permutation(len(pts))
+    moved = (pts @ R.T)[perm]
+    reg = register(name, moved)
+    got = np.where(reg.assignment >= 0, perm[np.maximum(reg.assignment, 0)], -1)
+    np.testing.assert_array_equal(got, truth)
+    assert np.linalg.det(reg.transform.rotation) == pytest.approx(1.0)
+    assert 0 < reg.confidence <= 1
+
+
+def test_register_strong_expression_first_frame():
+    syn = synthesize("face19", frames=60, seed=11, start_expression="open")
+    reg = register("face19", syn.capture.points[0])
+    np.testing.assert_array_equal(reg.assignment, syn.truth[0])
+    tpl = load_template("face19")
+    jaw = tpl.index("CLipLow")
+    moved = np.linalg.norm(syn.positions[0, jaw] - syn.positions[0, tpl.index("Nose")])
+    assert moved > 0  # the frame is really deformed: offsets carry the expression
+    assert np.abs(reg.offsets[jaw]).max() > 0.005
+
+
+def test_register_refuses_to_guess():
+    rng = np.random.default_rng(3)
+    with pytest.raises(RegistrationError, match="need at least 4 points"):
+        register("face19", rng.normal(size=(3, 3)))
+    with pytest.raises(RegistrationError, match="no credible fit of template 'face19'"):
+        register("face19", rng.uniform(-1, 1, size=(19, 3)))
