@@ -116,6 +116,28 @@ class Capture:
             out.append(None if n.startswith(UNLABELED) or not base else base)
         return out
 
+    def marker_positions(self, labels) -> np.ndarray:
+        """Positions of the named markers, e.g. a template's labels.
+
+        Parameters
+        ----------
+        labels : sequence of str
+            Marker labels; a column matches when its label (the part of its
+            name after the last ``:``) equals one.
+
+        Returns
+        -------
+        (F, N, 3) float, NaN = not seen
+            In the order of ``labels``; a label with no column is all NaN.
+        """
+        index = {l: m for m, l in enumerate(self.labels) if l is not None}
+        out = np.full((self.n_frames, len(labels), 3), np.nan)
+        for k, l in enumerate(labels):
+            m = index.get(l)
+            if m is not None:
+                out[:, k] = self.points[:, m]
+        return out
+
     def select(self, columns) -> "Capture":
         """A capture of the given point columns only (same frames)."""
         columns = list(columns)
