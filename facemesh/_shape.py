@@ -73,18 +73,25 @@ class ShapeModel:
     ----------
     shapes : (F, N, 3) float, NaN = not seen
         Head-fixed labelled positions.
+    prior : (N, 3) float, optional
+        Head-fixed position of labels never seen (e.g. the registered
+        template); default the origin.
     max_components : int
     noise : float
         Measurement noise, metres (sets the ridge strength).
     """
 
-    def __init__(self, shapes: np.ndarray, *, max_components: int = 8, noise: float = 5e-4, max_frames: int = 3000):
+    def __init__(self, shapes: np.ndarray, *, prior: np.ndarray | None = None, max_components: int = 8,
+                 noise: float = 5e-4, max_frames: int = 3000):
         F, N, _ = shapes.shape
         self.N = N
         seen = ~np.isnan(shapes).any(2)
         Y = shapes.reshape(F, 3 * N)
-        mean = np.nanmean(shapes, axis=0)
-        mean = np.where(np.isnan(mean), 0.0, mean).reshape(-1)
+        count = seen.sum(0)
+        mean = np.where(count[:, None] > 0, np.nansum(np.where(seen[..., None], shapes, 0.0), axis=0)
+                        / np.maximum(count, 1)[:, None], np.nan)
+        fallback = np.zeros((N, 3)) if prior is None else np.asarray(prior, float)
+        mean = np.where(np.isnan(mean), fallback, mean).reshape(-1)
         rows = np.flatnonzero(seen.sum(1) >= max(3, N - 3))
         if len(rows) > max_frames:
             rows = rows[np.linspace(0, len(rows) - 1, max_frames).astype(int)]

@@ -33,7 +33,7 @@ import numpy as np
 from facemesh._shape import ShapeModel, from_head, head_pose, to_head
 from facemesh.capture import UNLABELED, Capture
 from facemesh.errors import LabellingError, RegistrationError
-from facemesh.register import Registration, register
+from facemesh.register import Registration, pairwise_sq, register
 from facemesh.template import Template, load_template, stock_templates
 
 __all__ = ["LabelResult", "LabelStats", "label_capture", "choose_template", "Tracklets", "link_tracklets"]
@@ -117,12 +117,9 @@ def link_tracklets(points: np.ndarray, *, gate: float = 0.012, ratio: float = 2.
     K = Q.shape[1]
     nxt = np.full((F, K), -1, dtype=np.int64)
     if K and F > 1:
-        pad = np.full((1, K, 3), np.nan)
         for a in range(0, F - 1, chunk):
             b = min(a + chunk, F - 1)
-            A, B = Q[a:b], Q[a + 1 : b + 1]
-            D = np.sqrt(((A[:, :, None, :] - B[:, None, :, :]) ** 2).sum(-1))
-            D = np.where(np.isnan(D), np.inf, D)
+            D = np.sqrt(pairwise_sq(Q[a:b], Q[a + 1 : b + 1]))
             if K > 1:
                 two_r = np.partition(D, 1, axis=2)[..., :2]
                 two_c = np.partition(D, 1, axis=1)[:, :2, :]
@@ -138,7 +135,6 @@ def link_tracklets(points: np.ndarray, *, gate: float = 0.012, ratio: float = 2.
             need = ratio * d1 + margin
             ok = mutual & (d1 < gate) & (d2r > need) & (np.take_along_axis(d2c, j, 1) > need)
             nxt[a:b] = np.where(ok, j, -1)
-        del pad
     seen = col >= 0
     flat = np.arange(F * K).reshape(F, K)
     pred = np.full(F * K, -1, dtype=np.int64)
@@ -161,21 +157,24 @@ def link_tracklets(points: np.ndarray, *, gate: float = 0.012, ratio: float = 2.
     return tr
 
 
-def _rival(group: np.ndarray, d: np.ndarray) -> np.ndarray:
-    """For each pair, the smallest ``d`` of the other pairs in its group (inf if none)."""
-    order = np.lexsort((d, group))
-    g, ds = group[order], d[order]
-    first = np.r_[True, g[1:] != g[:-1]]
-    head = np.maximum.accumulate(np.where(first, np.arange(len(g)), 0))
-    best = ds[head]
-    second = np.full(len(g), np.inf)
-    has2 = np.r_[~first[1:], False]  # positions whose next element is in the same group
-    idx2 = np.flatnonzero(first & has2) + 1
-    second_of_head = np.full(len(g), np.inf)
-    second_of_head[np.flatnonzero(first & has2)] = ds[idx2]
-    second = second_of_head[head]
-    out = np.empty(len(g))
-    out[order] = np.where(np.arange(len(g)) == head, second, best)
+def _rival(group: np.ndarray, order_key: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """For each pair, the smallest ``d`` among the other pairs of its group
+    whose ``order_key`` is not larger than its own (inf if none).
+
+    Gap closing builds chains in time order, so for a tracklet end only the
+    starts at or before a candidate's start compete with it, and for a start
+    only the ends at or after a candidate's end.
+    """
+    out = np.full(len(d), np.inf)
+    order = np.argsort(group, kind="stable")
+    bounds = np.flatnonzero(np.r_[True, group[order][1:] != group[order][:-1], True])
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        if b - a < 2:
+            continue
+        idx = order[a:b]
+        k, dd = order_key[idx], d[idx]
+        same = (k[None, :] <= k[:, None]) & ~np.eye(len(idx), dtype=bool)
+        out[idx] = np.where(same, dd[None, :], np.inf).min(1)
     return out
 
 
@@ -225,7 +224,9 @@ def _bridge(tr: Tracklets, *, max_gap: int, gate: float, ratio: float, margin: f
     ok = d < g
     # unambiguous: no rival pair for the same end or start within ratio * d + margin
     need = ratio * d + margin
-    rival = np.minimum(_rival(t, d), _rival(u, d))
+    s_u = tr.start[u].astype(float)
+    e_t = (tr.stop[t] - 1).astype(float)
+    rival = np.minimum(_rival(t, s_u, d), _rival(u, -e_t, d))
     keep = np.flatnonzero(ok & (rival > need))
     if not len(keep):
         return tr
@@ -453,10 +454,10 @@ def _greedy(tr: Tracklets, score: np.ndarray, mean_d: np.ndarray, gates: np.ndar
     for t, l in cand[order]:
         if tlabel[t] >= 0:
             continue
-        a, b = tr.start[t], tr.stop[t]
-        if busy[l, a:b].any():
+        fr = tr.frame[tr.offsets[t] : tr.offsets[t + 1]]  # bridged gaps stay free
+        if busy[l, fr].any():
             continue
-        busy[l, a:b] = True
+        busy[l, fr] = True
         tlabel[t] = l
     return tlabel
 
@@ -632,7 +633,7 @@ def label_capture(
             warnings.simplefilter("ignore", RuntimeWarning)
             mean = np.nanmean(H, axis=0)
         reference = np.where(np.isnan(mean), reference, mean)
-        pred = from_head(_anchored(H, ShapeModel(H).predict(H), tau=capture.rate), R, t)
+        pred = from_head(_anchored(H, ShapeModel(H, prior=reference).predict(H), tau=capture.rate), R, t)
         lab = tlabel[tr.tracklet]
         d = _distances(tr, pred)
         gates = _label_gates(d, lab, gate, N)

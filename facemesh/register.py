@@ -37,6 +37,7 @@ __all__ = [
     "Registration",
     "register",
     "start_rotations",
+    "pairwise_sq",
 ]
 
 
@@ -138,6 +139,25 @@ def similarity_fit(source, target, weights=None, *, scale: bool = True) -> Simil
     w = None if weights is None else np.asarray(weights, float)[None]
     R, t, s = similarity_fit_batch(source[None], target[None], w, scale=scale)
     return Similarity(R[0], t[0], float(s[0]))
+
+
+def pairwise_sq(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Squared distances ``(..., n, m)`` between ``A (..., n, 3)`` and
+    ``B (..., m, 3)`` by batched matrix products; inf where either is NaN.
+
+    Coordinates are centred first, so the expansion
+    ``|a|^2 + |b|^2 - 2 a.b`` keeps its precision far from the origin.
+    """
+    okA = ~np.isnan(A).any(-1)
+    okB = ~np.isnan(B).any(-1)
+    finite = A[okA]
+    c = finite.mean(0) if len(finite) else np.zeros(3)
+    A0 = np.where(okA[..., None], A - c, 0.0)
+    B0 = np.where(okB[..., None], B - c, 0.0)
+    d2 = (A0 * A0).sum(-1)[..., :, None] + (B0 * B0).sum(-1)[..., None, :] - 2 * A0 @ np.swapaxes(B0, -1, -2)
+    np.maximum(d2, 0.0, out=d2)
+    d2[~(okA[..., :, None] & okB[..., None, :])] = np.inf
+    return d2
 
 
 def assign(predicted, points, *, gate: float) -> np.ndarray:
@@ -383,7 +403,7 @@ def register(
     coarse_gate = 2.0 * gate
     for _ in range(12):
         fitted = s[:, None, None] * np.einsum("sij,nj->sni", R, src) + t[:, None]
-        d2 = ((fitted[:, :, None, :] - pts[None, None]) ** 2).sum(-1)  # (S, N, K)
+        d2 = pairwise_sq(fitted, pts[None])  # (S, N, K)
         j = d2.argmin(2)
         dmin = np.sqrt(np.take_along_axis(d2, j[..., None], 2)[..., 0])
         w = (dmin < coarse_gate).astype(float)
@@ -392,7 +412,7 @@ def register(
         bad = w.sum(1) < 3
         R[bad], t[bad], s[bad] = R0[bad], c, s0
     fitted = s[:, None, None] * np.einsum("sij,nj->sni", R, src) + t[:, None]
-    d2 = ((fitted[:, :, None, :] - pts[None, None]) ** 2).sum(-1)
+    d2 = pairwise_sq(fitted, pts[None])
     coarse_cost = np.minimum(d2.min(2), coarse_gate**2).sum(1)
     sane = (s > 0.3 * s0) & (s < 3 * s0)
     coarse_cost[~sane] = np.inf

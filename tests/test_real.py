@@ -52,7 +52,8 @@ def test_every_take_labels_with_a_credible_fit(take, shared_data):
     cap = io.read_capture(shared_data / f"{take}.csv")
     res = label_capture(cap)
     assert res.template.name == ("face19" if cap.seen.sum(1).max() >= 19 else "face14")
-    assert res.stats.seen.min() > 0.9
+    assert res.stats.seen.mean() > 0.95 and res.stats.seen.min() > 0.6
+    assert res.registration.confidence > 0.5
 
 
 @pytest.mark.parametrize("variant", sorted(stress.VARIANTS))

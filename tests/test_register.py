@@ -38,7 +38,7 @@ def test_assign_leaves_far_points_and_missing_markers_unassigned():
 @pytest.mark.parametrize("name", ["face14", "face19"])
 @pytest.mark.parametrize("seed", range(6))
 def test_register_any_orientation_with_ghosts_and_missing(name, seed):
-    syn = synthesize(name, frames=120, seed=seed, far_ghosts=2, start_expression=["open", "smile", None][seed % 3])
+    syn = synthesize(name, frames=120, seed=seed, far_ghosts=2, start_expression=["smile", "brows", None][seed % 3])
     rng = np.random.default_rng(seed)
     f = 3
     pts = syn.capture.points[f]
@@ -55,6 +55,15 @@ def test_register_any_orientation_with_ghosts_and_missing(name, seed):
     np.testing.assert_array_equal(got, truth)
     assert np.linalg.det(reg.transform.rotation) == pytest.approx(1.0)
     assert 0 < reg.confidence <= 1
+
+
+@pytest.mark.parametrize("seed", range(8))
+@pytest.mark.parametrize("expression", ["open", "pout", "smile"])
+def test_register_strong_expression_in_any_orientation(expression, seed):
+    syn = synthesize("face19", frames=60, seed=seed, start_expression=expression, far_ghosts=2)
+    R = Rotation.random(random_state=100 + seed).as_matrix()
+    reg = register("face19", syn.capture.points[0] @ R.T)
+    np.testing.assert_array_equal(reg.assignment, syn.truth[0])
 
 
 def test_register_strong_expression_first_frame():

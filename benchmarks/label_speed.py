@@ -1,0 +1,137 @@
+"""Labelling speed on the real shared takes, against baselines in the same run.
+
+Prints:
+
+* frames/s of ``label_capture`` on every 19-marker take, as exported and with
+  the points shuffled in every frame, on one core, next to a bare
+  frame-to-frame ``scipy.optimize.linear_sum_assignment`` loop on the same
+  points (the thesis tool's core, without its freezing);
+* the wall time of ``facemesh label secuencia_completa1.csv -o OUT`` end to end
+  (a fresh process: imports, reading, template choice, labelling, writing)
+  over that of a minimal script that reads the CSV with pandas, runs the bare
+  loop and writes a CSV.  Target: at most 1.5x.
+
+Usage: python benchmarks/label_speed.py [--repeat 5]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"  # one core, before numpy is imported
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+DATA = HERE.parent.parent / "shared" / "data" / "optitrack-face-2020"
+
+BARE_LOOP = r'''
+import sys, numpy as np, pandas as pd
+from scipy.optimize import linear_sum_assignment
+raw, out = sys.argv[1], sys.argv[2]
+df = pd.read_csv(raw, skiprows=[0, 1, 2, 4, 5, 6], header=0, low_memory=False)
+P = df.iloc[:, 2:].to_numpy(float)
+P = P.reshape(len(P), -1, 3)
+def loop(P, N):
+    F = len(P)
+    out = np.full((F, N, 3), np.nan)
+    first = P[0][~np.isnan(P[0]).any(1)][:N]
+    prev = first.copy()
+    out[0, :len(first)] = first
+    for f in range(1, F):
+        pts = P[f][~np.isnan(P[f]).any(1)]
+        if len(pts) == 0:
+            continue
+        d = ((prev[:, None] - pts[None]) ** 2).sum(-1)
+        r, c = linear_sum_assignment(d)
+        out[f, r] = pts[c]
+        prev[r] = pts[c]
+    return out
+N = int(sys.argv[3]) if len(sys.argv) > 3 else 14
+X = loop(P, N)
+cols = [f"M{k}{a}" for k in range(N) for a in "XYZ"]
+pd.DataFrame(X.reshape(len(X), -1), columns=cols).to_csv(out, float_format="%.6f")
+'''
+
+
+def bare_loop_fps(P, N):
+    from scipy.optimize import linear_sum_assignment
+
+    t = time.perf_counter()
+    prev = P[0][~np.isnan(P[0]).any(1)][:N].copy()
+    for f in range(1, len(P)):
+        pts = P[f][~np.isnan(P[f]).any(1)]
+        if len(pts) == 0:
+            continue
+        d = ((prev[:, None] - pts[None]) ** 2).sum(-1)
+        r, c = linear_sum_assignment(d)
+        prev[r] = pts[c]
+    return len(P) / (time.perf_counter() - t)
+
+
+def best_time(fn, repeat):
+    ts = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t)
+    return min(ts)
+
+
+def wall(cmd, repeat):
+    return best_time(lambda: subprocess.run(cmd, check=True, capture_output=True), repeat)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeat", type=int, default=5)
+    args = ap.parse_args()
+    if not DATA.is_dir():
+        sys.exit(f"benchmark needs the shared takes in {DATA}")
+    from facemesh import io
+    from facemesh.capture import Capture
+    from facemesh.label import label_capture
+
+    rng = np.random.default_rng(0)
+    print(f"{'take':32} {'frames':>6} {'label fps':>10} {'shuffled fps':>12} {'bare LSA fps':>12}")
+    rows = []
+    for path in sorted(DATA.glob("*2.csv")) + [DATA / "inflar_cachete_izquierdo.csv"]:
+        cap = io.read_capture(path)
+        if cap.seen.sum(1).max() < 19:
+            continue
+        F = cap.n_frames
+        t = best_time(lambda: label_capture(cap, "face19"), args.repeat)
+        perm = rng.permuted(np.tile(np.arange(cap.n_points), (F, 1)), axis=1)
+        shuffled = Capture(np.take_along_axis(cap.points, perm[..., None], 1), cap.rate)
+        ts = best_time(lambda: label_capture(shuffled, "face19"), args.repeat)
+        bare = bare_loop_fps(cap.points, 19)
+        rows.append((F / t, F / ts, bare))
+        print(f"{path.stem:32} {F:>6} {F / t:>10.0f} {F / ts:>12.0f} {bare:>12.0f}")
+    r = np.array(rows)
+    print(f"{'median':32} {'':>6} {np.median(r[:, 0]):>10.0f} {np.median(r[:, 1]):>12.0f} {np.median(r[:, 2]):>12.0f}")
+    print(f"{'slowest':32} {'':>6} {r[:, 0].min():>10.0f} {r[:, 1].min():>12.0f} {r[:, 2].min():>12.0f}")
+    print("targets: >= 20000 frames/s as exported, >= 10000 shuffled (one core)\n")
+
+    raw = DATA / "secuencia_completa1.csv"
+    with tempfile.TemporaryDirectory() as tmp:
+        script = Path(tmp) / "bare.py"
+        script.write_text(BARE_LOOP)
+        base = wall([sys.executable, str(script), str(raw), str(Path(tmp) / "bare.csv"), "14"], args.repeat)
+        cli = [sys.executable, "-m", "facemesh.cli", "label", str(raw), "-o", str(Path(tmp) / "out.csv"), "-q"]
+        ours = wall(cli, args.repeat)
+    print(f"end to end on {raw.name} (8,585 frames), best of {args.repeat}:")
+    print(f"  minimal pandas + bare LSA loop + CSV write: {base:6.2f} s")
+    print(f"  facemesh label (auto template):             {ours:6.2f} s")
+    print(f"  ratio: {ours / base:.2f}x  (target <= 1.5x)")
+
+
+if __name__ == "__main__":
+    main()

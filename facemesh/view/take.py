@@ -1,0 +1,363 @@
+"""What the viewer, the offscreen renders and the report show of a take.
+
+:func:`load_take` turns a labelling (a :class:`~facemesh.label.LabelResult`, a
+labelled :class:`~facemesh.capture.Capture` or a labelled CSV) into a
+:class:`Take`: the markers of every frame with their status (measured, filled,
+missing), the ghost points, the surface strain and the colour quantities with
+their fixed ranges.  It needs numpy only; pyvista comes in with
+:mod:`facemesh.view.scene`.
+
+Missing markers are completed by :func:`fill_missing`: with
+:func:`facemesh.fill.fill_gaps` when that module is present, and otherwise
+left missing, drawn (highlighted) where the head pose puts their rest
+position, with the triangles around them uncoloured.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from facemesh._shape import from_head, to_head
+from facemesh.capture import Capture
+from facemesh.errors import FacemeshError
+from facemesh.io.motive import INTERPOLATED, MEASURED, MISSING, PREDICTED
+from facemesh.strain import Strain, surface_strain
+from facemesh.template import Template, load_template, stock_templates
+
+__all__ = ["Quantity", "QUANTITIES", "MODES", "Take", "load_take", "fill_missing", "template_of"]
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """A colour quantity of the surface.
+
+    Attributes
+    ----------
+    key : str
+        ``"area"``, ``"stretch"`` or ``"displacement"``.
+    title : str
+        Scalar-bar title, with units.
+    on : {"cell", "point"}
+        Per triangle or per vertex.
+    floor : float
+        Smallest colour range, in the quantity's units (so noise alone does
+        not fill the colour map).
+    """
+
+    key: str
+    title: str
+    on: str
+    floor: float
+
+
+#: The colour quantities, in the order the viewer cycles through them.
+QUANTITIES = {
+    "area": Quantity("area", "area strain (%)", "cell", 2.0),
+    "stretch": Quantity("stretch", "max principal stretch - 1 (%)", "cell", 2.0),
+    "displacement": Quantity("displacement", "displacement (mm)", "point", 1.0),
+}
+MODES = tuple(QUANTITIES)
+
+
+@dataclass(eq=False)
+class Take:
+    """A labelled take prepared for viewing.
+
+    Attributes
+    ----------
+    template : Template
+    name : str
+        The take's name (Motive's ``Take Name``, else the file stem).
+    times : (F,) float, seconds
+    frames : (F,) int
+        Capture frame numbers.
+    rate : float, Hz
+    positions : (F, N, 3) float, metres
+        Marker positions in capture coordinates, completed where possible;
+        still-missing markers sit where the head pose puts their rest
+        position (NaN only when no pose is known).
+    status : (F, N) uint8
+        0 missing, 1 measured, 2 interpolated, 3 predicted (the codes of
+        :mod:`facemesh.io.motive`).
+    ghosts : (F, G, 3) float, metres, NaN = none
+        Seen points assigned to no label, packed first in each frame.
+    strain : Strain
+        Surface strain of the completed markers (NaN around missing ones).
+    values : dict of str to (F, T) or (F, N) float
+        Each :data:`QUANTITIES` entry in its units: area strain and
+        max-stretch in %, displacement length in mm.
+    limits : dict of str to float
+        Fixed symmetric colour range ``[-limit, limit]`` of each quantity over
+        the whole take (99.5th percentile of its absolute value, at least the
+        quantity's floor).
+    filled_with : str or None
+        What completed missing markers (``"facemesh.fill"``), or None.
+    summary : dict or None
+        :meth:`LabelResult.summary` when the take came from a labelling.
+    source : str or None
+    """
+
+    template: Template
+    name: str
+    times: np.ndarray
+    frames: np.ndarray
+    rate: float
+    positions: np.ndarray
+    status: np.ndarray
+    ghosts: np.ndarray
+    strain: Strain
+    values: dict = field(default_factory=dict)
+    limits: dict = field(default_factory=dict)
+    filled_with: str | None = None
+    summary: dict | None = None
+    source: str | None = None
+
+    def __post_init__(self):
+        # one fixed pose for the unstabilised view: the head at the rest frame
+        self._rest = self.strain.rest_frame()
+        self._peak = self.strain.peak_frame()
+
+    @property
+    def n_frames(self) -> int:
+        """Number of frames F."""
+        return len(self.times)
+
+    @property
+    def rest_frame(self) -> int:
+        """The frame of least strain."""
+        return self._rest
+
+    @property
+    def peak_frame(self) -> int:
+        """The frame of most strain."""
+        return self._peak
+
+    def frame_index(self, frame: int) -> int:
+        """Index of a frame (0..F-1; negative counts from the end).
+
+        Raises
+        ------
+        FacemeshError
+            When out of range.
+        """
+        F = self.n_frames
+        if not -F <= int(frame) < F:
+            raise FacemeshError(f"frame {frame} is out of range 0..{F - 1}")
+        return int(frame) % F
+
+    def view_points(self, frame: int, *, stabilise: bool = False):
+        """Markers and ghosts of one frame in view coordinates.
+
+        View coordinates are head coordinates (the template's: Y up, the face
+        looking toward -Z).  Unstabilised, the whole take is moved by the
+        head pose of the rest frame, so the head moves as it did; stabilised,
+        every frame by its own head pose, so only the face deforms.
+
+        Parameters
+        ----------
+        frame : int
+        stabilise : bool
+
+        Returns
+        -------
+        markers : (N, 3) float
+        ghosts : (K, 3) float
+            The frame's ghosts (NaN rows dropped).
+        """
+        f = self.frame_index(frame)
+        p = self._rest if not stabilise else f
+        R, t = self.strain.rotation[p : p + 1], self.strain.translation[p : p + 1]
+        m = to_head(self.positions[f : f + 1], R, t)[0]
+        g = self.ghosts[f]
+        g = g[~np.isnan(g).any(1)]
+        return m, to_head(g[None], R, t)[0]
+
+    def view_extent(self, *, stabilise: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """``(low, high)`` corners, (3,) each, of the markers over the take in
+        view coordinates (1st and 99th percentiles), for framing a camera."""
+        if stabilise:
+            pts = self.strain.head_fixed()
+        else:
+            r = self._rest
+            R = np.broadcast_to(self.strain.rotation[r], (self.n_frames, 3, 3))
+            t = np.broadcast_to(self.strain.translation[r], (self.n_frames, 3))
+            pts = to_head(self.positions, R, t)
+        flat = pts.reshape(-1, 3)
+        flat = flat[~np.isnan(flat).any(1)]
+        if not len(flat):
+            flat = self.strain.reference
+        return np.percentile(flat, 1, axis=0), np.percentile(flat, 99, axis=0)
+
+
+def fill_missing(points: np.ndarray, template: Template, *, rate: float, status=None):
+    """Complete missing markers with :func:`facemesh.fill.fill_gaps`, if present.
+
+    Parameters
+    ----------
+    points : (F, N, 3) float, NaN = not seen
+    template : Template
+    rate : float, Hz
+    status : (F, N) uint8, optional
+        Status codes already known (from a status sidecar); default measured
+        where seen, missing elsewhere.
+
+    Returns
+    -------
+    points : (F, N, 3) float
+        Filled where the filler could; NaN elsewhere.
+    status : (F, N) uint8
+        Codes of :mod:`facemesh.io.motive`: newly filled samples take the
+        filler's code (interpolated or predicted).
+    filled_with : str or None
+        ``"facemesh.fill"`` when anything was filled.
+    """
+    seen = ~np.isnan(points).any(2)
+    st = np.where(seen, MEASURED, MISSING).astype(np.uint8) if status is None else np.array(status, np.uint8)
+    if seen.all():
+        return points, st, None
+    try:
+        from facemesh.fill import fill_gaps
+    except ModuleNotFoundError as exc:
+        if exc.name != "facemesh.fill":
+            raise
+        return points, st, None
+    result = fill_gaps(points, template, rate=rate)
+    new = ~seen & ~np.isnan(result.points).any(2)
+    if not new.any():
+        return points, st, None
+    code = np.asarray(result.status, dtype=np.uint8)
+    st[new] = np.where(np.isin(code[new], (INTERPOLATED, PREDICTED)), code[new], INTERPOLATED)
+    return np.where(new[..., None], result.points, points), st, "facemesh.fill"
+
+
+def template_of(capture: Capture, template=None) -> Template:
+    """The template of a labelled capture: ``template`` when given, else the
+    stock template named by its columns' marker-set prefix (``face19:Nose``).
+
+    Raises
+    ------
+    FacemeshError
+        When the capture has no labelled column, or its prefix is not a stock
+        template.
+    """
+    if template is not None:
+        return load_template(template)
+    prefixes = {n.split(":")[0] for n, l in zip(capture.names, capture.labels) if l is not None and ":" in n}
+    stock = sorted(prefixes & set(stock_templates()))
+    if len(stock) == 1:
+        return load_template(stock[0])
+    if not any(l is not None for l in capture.labels):
+        raise FacemeshError("the capture has no labelled markers; label it first with `facemesh label`",
+                            path=capture.source)
+    raise FacemeshError(
+        f"cannot tell the template from the marker names (prefixes {sorted(prefixes)}); pass one with -t",
+        path=capture.source,
+    )
+
+
+def _label_columns(capture: Capture, labels) -> np.ndarray:
+    """(N,) int: the capture column of each label, -1 where none."""
+    index = {l: m for m, l in enumerate(capture.labels) if l is not None}
+    return np.array([index.get(l, -1) for l in labels], dtype=np.int64)
+
+
+def _pack(points: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(F, K, 3): the points where ``mask`` (F, M) holds, packed first in each frame."""
+    K = int(mask.sum(1).max()) if mask.size else 0
+    order = np.argsort(~mask, axis=1, kind="stable")[:, :K]
+    out = np.take_along_axis(points, order[..., None], 1)
+    out[~np.take_along_axis(mask, order, 1)] = np.nan
+    return out
+
+
+def _limit(values: np.ndarray, floor: float) -> float:
+    a = np.abs(values[np.isfinite(values)])
+    return float(max(np.percentile(a, 99.5) if a.size else 0.0, floor))
+
+
+def load_take(source, template=None, *, fill: bool = True, reference=None) -> Take:
+    """Prepare a labelled take for viewing.
+
+    Parameters
+    ----------
+    source : LabelResult, Capture, str or os.PathLike
+        A labelling, a labelled capture, or a labelled capture file (with its
+        status sidecar, when there is one).
+    template : Template or str, optional
+        Default: the labelling's template, or the stock template named by the
+        capture's marker-set prefix.
+    fill : bool
+        Complete missing markers with :func:`fill_missing`.
+    reference : optional
+        The rest shape, as for :func:`facemesh.strain.surface_strain`.
+
+    Returns
+    -------
+    Take
+
+    Raises
+    ------
+    FacemeshError
+        When the source has no labelled markers, or no frame has a complete
+        triangle.
+    """
+    summary = None
+    if isinstance(source, (str, os.PathLike)):
+        from facemesh.io import read_capture
+
+        source = read_capture(source)
+    if isinstance(source, Capture):
+        capture = source
+        tpl = template_of(capture, template)
+        cols = _label_columns(capture, tpl.labels)
+        if (cols < 0).all():
+            raise FacemeshError(f"the capture has none of template {tpl.name!r}'s labels", path=capture.source)
+        raw = capture.marker_positions(tpl.labels)
+        status = None
+        if capture.status is not None:
+            status = np.where(cols[None] >= 0, capture.status[:, np.maximum(cols, 0)], MISSING).astype(np.uint8)
+            status[np.isnan(raw).any(2)] = MISSING
+        ghost_mask = np.array([l is None for l in capture.labels])[None, :] & capture.seen
+    elif hasattr(source, "assignment") and hasattr(source, "positions"):
+        capture = source.capture
+        tpl = load_template(template) if template is not None else source.template
+        if tpl.labels != source.template.labels:
+            raise FacemeshError(f"the labelling used template {source.template.name!r}, not {tpl.name!r}")
+        raw = source.positions()
+        status = None
+        ghost_mask = source.unassigned()
+        summary = source.summary()
+    else:
+        raise FacemeshError(f"expected a LabelResult, a Capture or a file; got {type(source).__name__}")
+    filled_with = None
+    if fill:
+        pts, status, filled_with = fill_missing(raw, tpl, rate=capture.rate, status=status)
+    else:
+        pts = raw
+        seen = ~np.isnan(raw).any(2)
+        status = np.where(seen, MEASURED, MISSING).astype(np.uint8) if status is None else status
+    strain = surface_strain(pts, tpl, reference=reference)
+    # draw still-missing markers where the head pose puts their rest position
+    rest = from_head(np.broadcast_to(strain.reference, pts.shape), strain.rotation, strain.translation)
+    positions = np.where(np.isnan(pts), rest, pts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        values = {
+            "area": 100.0 * strain.area_strain,
+            "stretch": 100.0 * (strain.max_stretch - 1.0),
+            "displacement": 1000.0 * strain.displacement_norm,
+        }
+    limits = {k: _limit(v, QUANTITIES[k].floor) for k, v in values.items()}
+    name = capture.metadata.get("Take Name") or (Path(capture.source).stem if capture.source else "take")
+    return Take(
+        template=tpl, name=str(name), times=np.asarray(capture.times, float), frames=np.asarray(capture.frames),
+        rate=capture.rate, positions=positions, status=status, ghosts=_pack(capture.points, ghost_mask),
+        strain=strain, values=values, limits=limits, filled_with=filled_with, summary=summary,
+        source=capture.source,
+    )
+
