@@ -216,7 +216,7 @@ def _bridge(tr: Tracklets, *, max_gap: int, gate: float, ratio: float, margin: f
         gap = tr.start[u] - e
         d = np.linalg.norm(tr.position[first[u]] - (pe[t] + vel[t] * gap[:, None]), axis=1)
         for uu, dd, gg in zip(u, d, gap):
-            pairs.append((dd, t, uu, gate * (1 + 0.25 * gg)))
+            pairs.append((dd, t, uu, min(gate, 0.25 * gate * (1 + 0.3 * gg))))
     if not pairs:
         return tr
     arr = np.array(pairs)
@@ -415,7 +415,7 @@ def _frame_points(tr: Tracklets, f: int):
     return idx, tr.position[idx]
 
 
-def _register_seed(tpl: Template, tr: Tracklets, F: int, *, tries: int = 3):
+def _register_seed(tpl: Template, tr: Tracklets, F: int, *, tries: int = 5):
     err = None
     best = None
     for f in _seed_frames(tr, F, tpl.n_labels, tries):
@@ -643,7 +643,7 @@ def label_capture(
         own = np.where(lab >= 0, d[np.arange(len(lab)), np.maximum(lab, 0)], 0.0)
         ratio = d / gates[None, :]
         other = np.where(np.arange(N)[None, :] == lab[:, None], np.inf, ratio).min(1)
-        stray = (lab >= 0) & (own > gates[np.maximum(lab, 0)]) & (other < 0.5) & (other * 2 < own / gates[np.maximum(lab, 0)])
+        stray = (lab >= 0) & (own > gates[np.maximum(lab, 0)]) & (other < 1.0) & (other * 2 < own / gates[np.maximum(lab, 0)])
         edge = np.zeros(len(lab), bool)
         edge[1:] = (stray[1:] != stray[:-1]) & (tr.tracklet[1:] == tr.tracklet[:-1])
         if edge.any():

@@ -347,6 +347,7 @@ def register(
     min_fraction: float = 0.6,
     max_rms: float | None = None,
     n_refine: int = 4,
+    max_refine: int = 12,
 ) -> Registration:
     """Register a template to one frame of unlabelled points.
 
@@ -369,8 +370,10 @@ def register(
     max_rms : float, optional
         Largest credible RMS residual, metres; default 12 % of the template's
         RMS radius (about 6 mm for a face).
-    n_refine : int
-        How many of the best distinct coarse solutions get the full refinement.
+    n_refine, max_refine : int
+        The best ``n_refine`` distinct coarse solutions get the full
+        refinement; up to ``max_refine`` when none of those assigns every
+        label it could with a clear margin.
 
     Returns
     -------
@@ -425,11 +428,17 @@ def register(
             break
         if all(np.linalg.norm(Rotation.from_matrix(R[i] @ R[k].T).as_rotvec()) > np.radians(25) for k in chosen):
             chosen.append(i)
-        if len(chosen) >= n_refine:
+        if len(chosen) >= max_refine:
             break
     results = []
     sigma = 0.5 * radius
-    for i in chosen:
+    full = min(N, K)
+    for n_done, i in enumerate(chosen):
+        if n_done >= n_refine and results:
+            best = min(results, key=lambda r: r[0])
+            rivals = [r[0] for r in results if not np.array_equal(r[3], best[3])]
+            if (best[3] >= 0).sum() >= full and (not rivals or best[0] < 0.5 * min(rivals)):
+                break
         T = Similarity(R[i], t[i], float(s[i]))
         # a wide gate first, so a strongly deformed frame (mouth wide open)
         # keeps its true pairs; the offsets then absorb the expression and

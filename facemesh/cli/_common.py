@@ -46,7 +46,8 @@ def write_labelled(result, path: Path, fmt: str):
     from facemesh import io
 
     cap = result.to_capture()
-    if fmt == "wide":
+    if fmt == "wide":  # plain <Label>X columns
+        cap.names = [n if n.startswith("Unlabeled") else n.split(":")[-1] for n in cap.names]
         return io.write_wide_csv(path, cap)
     return io.write_motive_csv(path, cap)
 
