@@ -23,11 +23,13 @@ from facemesh.errors import (
     TemplateError,
 )
 from facemesh.template import Template, load_template, save_template, stock_templates
+from facemesh.label.online import OnlineLabeller
 
 __all__ = [
     "__version__",
     "Capture",
     "Template",
+    "OnlineLabeller",
     "load_template",
     "save_template",
     "stock_templates",

@@ -92,7 +92,9 @@ class ShapeModel:
                         / np.maximum(count, 1)[:, None], np.nan)
         fallback = np.zeros((N, 3)) if prior is None else np.asarray(prior, float)
         mean = np.where(np.isnan(mean), fallback, mean).reshape(-1)
-        rows = np.flatnonzero(seen.sum(1) >= max(3, N - 3))
+        complete = np.flatnonzero(seen.all(1))
+        # enough complete shapes: fit on them alone; else EM over near-complete ones
+        rows = complete if len(complete) >= max(50, 5 * N) else np.flatnonzero(seen.sum(1) >= max(3, N - 3))
         if len(rows) > max_frames:
             rows = rows[np.linspace(0, len(rows) - 1, max_frames).astype(int)]
         k = 0

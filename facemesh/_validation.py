@@ -13,7 +13,7 @@ from facemesh.errors import FacemeshError
 
 
 def _shape_text(shape) -> str:
-    return "(" + ", ".join(str(s) for s in shape) + ")"
+    return str(tuple(int(s) for s in shape))
 
 
 def as_points(value, name: str, *, ndim: int, allow_nan: bool = True) -> np.ndarray:

@@ -89,3 +89,19 @@ def test_link_tracklets_breaks_when_ambiguous():
 def test_label_rejects_empty_capture():
     with pytest.raises(LabellingError, match="the capture has no seen points"):
         label_capture(Capture(np.full((5, 3, 3), np.nan), 90.0), "face19")
+
+
+def test_long_takes_label_in_chunks_with_the_same_result():
+    syn = synthesize("face19", frames=3000, seed=21, occlusion=0.05, far_ghosts=1)
+    whole = label_capture(syn.capture, "face19")
+    chunked = label_capture(syn.capture, "face19", chunk_frames=700, overlap=150)
+    assert stress.f1_score(chunked.assignment, syn.truth)["f1"] >= 0.999
+    agree = (chunked.assignment == whole.assignment).mean()
+    assert agree >= 0.999
+
+
+def test_progress_is_reported_to_the_end(synthetic14):
+    calls = []
+    label_capture(synthetic14.capture, "face14", progress=lambda d, t: calls.append((d, t)))
+    assert calls and calls[-1][0] == calls[-1][1]
+    assert all(b[0] >= a[0] for a, b in zip(calls, calls[1:]))

@@ -1,4 +1,4 @@
-"""Label every frame of an unlabelled capture.
+"""Offline labelling: label every frame of an unlabelled capture, with hindsight.
 
 The labeller works on points with no trajectory identity: Motive's fragment
 columns are not trusted (they only feed the statistics), so it works the same
@@ -530,7 +530,15 @@ def _label_gates(d: np.ndarray, lab: np.ndarray, gate: float, N: int) -> np.ndar
     return gates
 
 
-def _stats(assign: np.ndarray, capture: Capture, resid: np.ndarray, tr: Tracklets, tlabel) -> LabelStats:
+def _stats(assign: np.ndarray, capture: Capture, resid: np.ndarray, *, min_run: int = 5) -> LabelStats:
+    """Per-label statistics from the assignment alone.
+
+    A swap repaired is counted where a capture column (a Motive trajectory
+    fragment) holds one label for at least ``min_run`` frames and then
+    another for at least ``min_run`` frames: the source swapped identities and
+    the labelling did not follow it.  Columns of shuffled points never hold a
+    label that long, so they count none.
+    """
     F, N = assign.shape
     seen = assign >= 0
     gaps = np.zeros(N, int)
@@ -543,19 +551,65 @@ def _stats(assign: np.ndarray, capture: Capture, resid: np.ndarray, tr: Tracklet
         a, b = np.flatnonzero(e == -1), np.flatnonzero(e == 1)
         gaps[k] = len(a)
         longest[k] = int((b - a).max()) if len(a) else 0
-        # a label comes back after a gap: re-identification
-        runs_start = np.flatnonzero(np.diff(np.concatenate([[0], s])) == 1)
-        reid[k] = max(0, len(runs_start) - 1)
-    # swaps: a source column whose points carry different labels over time
-    if tr.n:
-        lab = tlabel[tr.tracklet]
-        order = np.lexsort((tr.frame, tr.column))
-        c, lb = tr.column[order], lab[order]
-        change = (c[1:] == c[:-1]) & (lb[1:] != lb[:-1]) & (lb[:-1] >= 0)
-        np.add.at(swaps, lb[:-1][change], 1)
-    med = np.array([np.nanmedian(resid[:, k]) if np.isfinite(resid[:, k]).any() else np.nan for k in range(N)])
+        reid[k] = max(0, int((np.diff(np.concatenate([[0], s])) == 1).sum()) - 1)
+    f, n = np.nonzero(seen)
+    if len(f):
+        col = assign[f, n]
+        order = np.lexsort((f, col))
+        c, lb = col[order], n[order]
+        start = np.r_[True, (c[1:] != c[:-1]) | (lb[1:] != lb[:-1])]
+        run_id = np.cumsum(start) - 1
+        run_len = np.bincount(run_id)
+        run_col, run_lab = c[start], lb[start]
+        long_enough = run_len >= min_run
+        same_col = run_col[1:] == run_col[:-1]
+        change = same_col & long_enough[1:] & long_enough[:-1] & (run_lab[1:] != run_lab[:-1])
+        np.add.at(swaps, run_lab[:-1][change], 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        med = np.nanmedian(resid, axis=0) if F else np.full(N, np.nan)
     return LabelStats(seen=seen.mean(0) if F else np.zeros(N), gaps=gaps, longest_gap=longest,
                       reidentified=reid, swaps_repaired=swaps, residual=med)
+
+
+def _refine(tr: Tracklets, tlabel: np.ndarray, reference: np.ndarray, tpl: Template, *, rate: float,
+            gate: float, max_iterations: int, step):
+    """Rounds of head pose, shape model, scores and assignment on one window."""
+    F = int(tr.stop.max()) if tr.n else 0
+    N = tpl.n_labels
+    weights = tpl.rigid_weights()
+    d = np.zeros((len(tr.frame), N))
+    it = 0
+    for it in range(1, max_iterations + 1):
+        X = _labelled_positions(tr, tlabel, F, N)
+        R, t, _ = head_pose(X, reference, weights)
+        H = to_head(X, R, t)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(H, axis=0)
+        reference = np.where(np.isnan(mean), reference, mean)
+        pred = from_head(_anchored(H, ShapeModel(H, prior=reference).predict(H), tau=rate), R, t)
+        lab = tlabel[tr.tracklet]
+        d = _distances(tr, pred)
+        gates = _label_gates(d, lab, gate, N)
+        sc, md = _scores(tr, d, gates)
+        # split a labelled tracklet where another label clearly fits it better
+        # than its own: a swap that linking did not catch
+        own_gate = gates[np.maximum(lab, 0)]
+        own = np.where(lab >= 0, d[np.arange(len(lab)), np.maximum(lab, 0)], 0.0)
+        other = np.where(np.arange(N)[None, :] == lab[:, None], np.inf, d / gates[None, :]).min(1)
+        stray = (lab >= 0) & (own > own_gate) & (other < 1.0) & (other * 2 < own / own_gate)
+        edge = np.zeros(len(lab), bool)
+        edge[1:] = (stray[1:] != stray[:-1]) & (tr.tracklet[1:] == tr.tracklet[:-1])
+        if edge.any():
+            tr = _split(tr, edge)
+            sc, md = _scores(tr, d, gates)
+        new = _greedy(tr, sc, md, gates, F, N)
+        step()
+        if not edge.any() and np.array_equal(new, tlabel):
+            break
+        tlabel = new
+    return tr, tlabel, d, reference, it
 
 
 def label_capture(
@@ -565,6 +619,8 @@ def label_capture(
     gate: float = 0.008,
     link_gate: float = 0.012,
     max_iterations: int = 6,
+    chunk_frames: int = 20000,
+    overlap: int = 400,
     progress=None,
 ) -> LabelResult:
     """Label every frame of an unlabelled capture.
@@ -583,8 +639,12 @@ def label_capture(
         Largest frame-to-frame motion of one marker, metres.
     max_iterations : int
         Rounds of pose, shape model and assignment.
+    chunk_frames, overlap : int
+        Long takes are labelled in windows of ``chunk_frames`` frames, each
+        starting ``overlap`` frames into the one before and taking its labels
+        from there, so memory stays bounded and time grows linearly.
     progress : callable, optional
-        Called as ``progress(done, total)`` with stage counts.
+        Called as ``progress(done, total)``.
 
     Returns
     -------
@@ -603,69 +663,69 @@ def label_capture(
     where = capture.source
     if F == 0 or not capture.seen.any():
         raise LabellingError("the capture has no seen points", path=where)
-    step = (lambda i, n: progress(i, n)) if progress else (lambda i, n: None)
-    total = max_iterations + 2
-    tr = link_tracklets(capture.points, gate=link_gate)
-    step(1, total)
-    if template is None:
-        tpl, seed, idx, reg = choose_template(capture, tracklets=tr)
-    else:
-        tpl = load_template(template)
-        try:
-            seed, idx, reg = _register_seed(tpl, tr, F)
-        except RegistrationError as exc:
-            raise RegistrationError(exc.problem, path=where) from None
-    N = tpl.n_labels
-    step(2, total)
-    tlabel = np.full(tr.n, -1, dtype=np.int64)
-    for k, j in enumerate(reg.assignment):
-        if j >= 0:
-            tlabel[tr.tracklet[idx[j]]] = k
-    weights = tpl.rigid_weights()
-    reference = reg.fitted.copy()
-    it = 0
-    d = None
-    for it in range(1, max_iterations + 1):
-        X = _labelled_positions(tr, tlabel, F, N)
-        R, t, _ = head_pose(X, reference, weights)
-        H = to_head(X, R, t)
-        with np.errstate(invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            mean = np.nanmean(H, axis=0)
-        reference = np.where(np.isnan(mean), reference, mean)
-        pred = from_head(_anchored(H, ShapeModel(H, prior=reference).predict(H), tau=capture.rate), R, t)
+    chunk_frames = max(int(chunk_frames), 2 * int(overlap) + 1)
+    bounds = list(range(0, F, chunk_frames)) + [F]
+    total = (len(bounds) - 1) * (max_iterations + 1) + 1
+    done = [0]
+
+    def step(jump=1):
+        done[0] += jump
+        if progress:
+            progress(min(done[0], total), total)
+
+    assign = np.full((F, 0), -1, dtype=np.int64)
+    resid = None
+    tpl = reg = None
+    seed = 0
+    reference = None
+    ghosts = n_tracklets = iterations = 0
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        w0 = max(0, a - overlap) if a else 0
+        tr = link_tracklets(capture.points[w0:b], gate=link_gate)
+        if tpl is None:
+            if template is None:
+                tpl, seed, idx, reg = choose_template(capture, tracklets=tr)
+            else:
+                tpl = load_template(template)
+                try:
+                    seed, idx, reg = _register_seed(tpl, tr, b - w0)
+                except RegistrationError as exc:
+                    raise RegistrationError(exc.problem, path=where) from None
+            N = tpl.n_labels
+            assign = np.full((F, N), -1, dtype=np.int64)
+            resid = np.full((F, N), np.nan, dtype=np.float32)
+            tlabel = np.full(tr.n, -1, dtype=np.int64)
+            for k, j in enumerate(reg.assignment):
+                if j >= 0:
+                    tlabel[tr.tracklet[idx[j]]] = k
+            reference = reg.fitted.copy()
+        else:
+            # labels carried over from the overlap with the previous window
+            col_label = np.full((a - w0, capture.n_points), -1, dtype=np.int64)
+            f, n = np.nonzero(assign[w0:a] >= 0)
+            col_label[f, assign[w0:a][f, n]] = n
+            inside = tr.frame < a - w0
+            tlabel = np.full(tr.n, -1, dtype=np.int64)
+            np.maximum.at(tlabel, tr.tracklet[inside], col_label[tr.frame[inside], tr.column[inside]])
+        step()
+        tr, tlabel, d, reference, it = _refine(
+            tr, tlabel, reference, tpl, rate=capture.rate, gate=gate, max_iterations=max_iterations,
+            step=step,
+        )
+        step(max_iterations - it)
+        iterations = max(iterations, it)
         lab = tlabel[tr.tracklet]
-        d = _distances(tr, pred)
-        gates = _label_gates(d, lab, gate, N)
-        sc, md = _scores(tr, d, gates)
-        # split a labelled tracklet where another label clearly fits it better
-        # than its own: a swap that linking did not catch
-        own = np.where(lab >= 0, d[np.arange(len(lab)), np.maximum(lab, 0)], 0.0)
-        ratio = d / gates[None, :]
-        other = np.where(np.arange(N)[None, :] == lab[:, None], np.inf, ratio).min(1)
-        stray = (lab >= 0) & (own > gates[np.maximum(lab, 0)]) & (other < 1.0) & (other * 2 < own / gates[np.maximum(lab, 0)])
-        edge = np.zeros(len(lab), bool)
-        edge[1:] = (stray[1:] != stray[:-1]) & (tr.tracklet[1:] == tr.tracklet[:-1])
-        if edge.any():
-            tr = _split(tr, edge)
-            sc, md = _scores(tr, d, gates)
-        new = _greedy(tr, sc, md, gates, F, N)
-        step(2 + it, total)
-        if edge.sum() == 0 and np.array_equal(new, tlabel):
-            break
-        tlabel = new
-    lab = tlabel[tr.tracklet]
-    assign = np.full((F, N), -1, dtype=np.int64)
-    ok = lab >= 0
-    assign[tr.frame[ok], lab[ok]] = tr.column[ok]
-    resid = np.full((F, N), np.nan)
-    if d is not None:
-        resid[tr.frame[ok], lab[ok]] = d[np.flatnonzero(ok), lab[ok]]
-    stats = _stats(assign, capture, resid, tr, tlabel)
-    step(total, total)
+        core = tr.frame >= a - w0
+        ok = (lab >= 0) & core
+        assign[tr.frame[ok] + w0, lab[ok]] = tr.column[ok]
+        resid[tr.frame[ok] + w0, lab[ok]] = d[np.flatnonzero(ok), lab[ok]]
+        ghosts += int(((lab < 0) & core).sum())
+        n_tracklets += int(tr.n)
+    stats = _stats(assign, capture, resid)
+    step(total - done[0])
     return LabelResult(
         capture=capture, template=tpl, assignment=assign, registration=reg, seed_frame=int(seed),
-        stats=stats, ghost_samples=int((~ok).sum()), n_tracklets=int(tr.n), iterations=it,
+        stats=stats, ghost_samples=ghosts, n_tracklets=n_tracklets, iterations=iterations,
     )
 
 
@@ -686,10 +746,11 @@ def choose_template(capture: Capture, *, candidates=None, tracklets: Tracklets |
     tr = tracklets if tracklets is not None else link_tracklets(capture.points)
     names = list(candidates) if candidates is not None else stock_templates()
     best, errors = None, []
+    frames = int(tr.stop.max()) if tr.n else capture.n_frames
     for name in names:
         tpl = load_template(name)
         try:
-            seed, idx, reg = _register_seed(tpl, tr, capture.n_frames)
+            seed, idx, reg = _register_seed(tpl, tr, frames)
         except RegistrationError as exc:
             errors.append(exc.problem)
             continue
