@@ -20,24 +20,28 @@ def cmd_view(args) -> int:
 
     if args.screenshot and args.movie:
         raise FacemeshError("give --screenshot or --movie, not both")
-    if (args.frame is not None or args.peak or args.rest) and not args.screenshot:
-        raise FacemeshError("--frame, --peak and --rest choose the frame of a --screenshot")
+    picked = args.frame is not None or args.peak or args.rest
+    if args.movie and picked:
+        raise FacemeshError("--frame, --peak and --rest pick one frame; a --movie takes --start, --stop and --step")
+    if not (args.movie or args.screenshot):
+        view.require_display()  # before the work of loading
     take = view.load_take(args.labelled, args.template, fill=not args.no_fill)
     options = dict(mode=args.colour, stabilise=args.stabilise)
-    if args.screenshot:
-        f = view.screenshot(take, args.screenshot, frame=args.frame, peak=args.peak, rest=args.rest,
-                            size=args.size or (800, 600), labels=not args.no_labels, **options)
-        if not args.quiet:
-            print(f"wrote {args.screenshot} (frame {int(take.frames[f])}, t = {take.times[f]:.3f} s)")
-        return 0
     if args.movie:
         m = view.write_movie(take, args.movie, fps=args.fps, size=args.size or (640, 480), start=args.start,
-                             stop=args.stop, step=args.step, labels=args.labels, **options)
+                             stop=args.stop, step=args.step, labels=bool(args.labels), **options)
         if not args.quiet:
             print(f"wrote {m.path}: {len(m.frames)} frames at {m.fps:g} fps, {m.size[0]}x{m.size[1]} "
                   f"({m.render_fps:.1f} frames rendered per second)")
         return 0
-    view.show(take, size=args.size or (1024, 768), labels=args.labels, frame=args.frame or 0, **options)
+    if args.screenshot:
+        f = view.screenshot(take, args.screenshot, frame=args.frame, peak=args.peak, rest=args.rest,
+                            size=args.size or (800, 600), labels=args.labels is not False, **options)
+        if not args.quiet:
+            print(f"wrote {args.screenshot} (frame {int(take.frames[f])}, t = {take.times[f]:.3f} s)")
+        return 0
+    first = take.peak_frame if args.peak else take.rest_frame if args.rest else (args.frame or 0)
+    view.show(take, size=args.size or (1024, 768), labels=bool(args.labels), frame=first, **options)
     return 0
 
 
@@ -46,7 +50,7 @@ def add_parser(sub):
         "view", help="look at a labelled take: a window, a screenshot or a movie",
         description="Play a labelled take back as a face surface coloured by strain. Without --screenshot "
                     "or --movie, opens a window (keys: space play/pause, Left/Right step, [ ] speed, "
-                    "c colour, l labels, h stabilise, k peak frame).",
+                    "Home/End, c colour, l labels, h stabilise, k peak frame; a frame slider).",
     )
     v.add_argument("labelled", help="labelled capture (Motive or wide CSV, with its status sidecar if any)")
     v.add_argument("-t", "--template", default=None, help="face14, face19 or a template file "
@@ -54,23 +58,22 @@ def add_parser(sub):
     v.add_argument("--colour", "--color", choices=("area", "stretch", "displacement"), default="stretch",
                    help="colour by area strain, max principal stretch or displacement (default stretch)")
     v.add_argument("--stabilise", "--stabilize", action="store_true", help="remove head motion")
-    v.add_argument("--no-fill", action="store_true", help="show missing markers as missing, unfilled")
+    v.add_argument("--labels", action=argparse.BooleanOptionalAction, default=None,
+                   help="marker labels (default: on in screenshots, off in movies and the window)")
+    v.add_argument("--no-fill", action="store_true", help="show gaps as missing markers, unfilled")
     v.add_argument("--size", type=_size, default=None,
                    help="WIDTHxHEIGHT pixels (default 1024x768 window, 800x600 screenshot, 640x480 movie)")
-    v.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
-    s = v.add_argument_group("screenshot")
-    s.add_argument("--screenshot", metavar="PNG", help="render one frame offscreen to a PNG")
-    pick = s.add_mutually_exclusive_group()
-    pick.add_argument("--frame", type=int, default=None, help="frame index (0-based; default 0)")
+    pick = v.add_mutually_exclusive_group()
+    pick.add_argument("--frame", type=int, default=None,
+                      help="the frame (0-based index) of the screenshot or the window's first frame")
     pick.add_argument("--peak", action="store_true", help="the frame of highest strain")
     pick.add_argument("--rest", action="store_true", help="the frame of lowest strain")
-    s.add_argument("--no-labels", action="store_true", help="screenshot without marker labels")
-    m = v.add_argument_group("movie")
-    m.add_argument("--movie", metavar="FILE", help="render a movie offscreen: .mp4 (H.264) or .gif")
-    m.add_argument("--fps", type=float, default=30.0, help="movie frames per second (default 30)")
-    m.add_argument("--start", type=int, default=0, help="first frame index (default 0)")
-    m.add_argument("--stop", type=int, default=None, help="stop before this frame index (default: the end)")
-    m.add_argument("--step", type=int, default=None,
-                   help="every STEP-th frame (default: real time at --fps)")
-    m.add_argument("--labels", action="store_true", help="show marker labels in the movie or window")
+    v.add_argument("-q", "--quiet", action="store_true", help="print nothing on success")
+    s = v.add_argument_group("offscreen (no window)")
+    s.add_argument("--screenshot", metavar="PNG", help="render one frame to a PNG")
+    s.add_argument("--movie", metavar="FILE", help="render a movie: .mp4 (H.264) or .gif")
+    s.add_argument("--fps", type=float, default=30.0, help="movie frames per second (default 30)")
+    s.add_argument("--start", type=int, default=0, help="movie: first frame index (default 0)")
+    s.add_argument("--stop", type=int, default=None, help="movie: stop before this frame index (default: the end)")
+    s.add_argument("--step", type=int, default=None, help="movie: every STEP-th frame (default: real time at --fps)")
     v.set_defaults(func=cmd_view)

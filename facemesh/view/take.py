@@ -41,7 +41,8 @@ class Quantity:
     key : str
         ``"area"``, ``"stretch"`` or ``"displacement"``.
     title : str
-        Scalar-bar title, with units.
+        Scalar-bar title, with units.  ``max stretch`` is the largest
+        principal stretch less one, ``lambda_1 - 1``.
     on : {"cell", "point"}
         Per triangle or per vertex.
     floor : float
@@ -58,7 +59,7 @@ class Quantity:
 #: The colour quantities, in the order the viewer cycles through them.
 QUANTITIES = {
     "area": Quantity("area", "area strain (%)", "cell", 2.0),
-    "stretch": Quantity("stretch", "max principal stretch - 1 (%)", "cell", 2.0),
+    "stretch": Quantity("stretch", "max stretch (%)", "cell", 2.0),
     "displacement": Quantity("displacement", "displacement (mm)", "point", 1.0),
 }
 MODES = tuple(QUANTITIES)

@@ -1,0 +1,277 @@
+"""The pyvista scene of a take, shared by the window and the offscreen renders.
+
+Importing this module imports pyvista (extra ``view``); the rest of facemesh
+imports it only when something is drawn.
+
+The scene shows, in view coordinates (:meth:`Take.view_points`), looking at
+the face from the front:
+
+* the face surface, each triangle (or vertex, for displacement) coloured by
+  the current quantity on a symmetric diverging colour map (``RdBu_r``: blue
+  shrinks, red stretches) whose range is fixed over the whole take, with a
+  scalar bar in the quantity's units; triangles with a missing marker are grey;
+* the markers, coloured by status: measured near-black, filled amber,
+  missing magenta (drawn at their head-pose rest position);
+* the ghosts (points assigned to no label) in green;
+* optional marker labels, and the take, frame and time in text.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from facemesh.errors import FacemeshError
+from facemesh.io.motive import INTERPOLATED, MEASURED, MISSING, PREDICTED
+from facemesh.view._backend import pyvista
+from facemesh.view.style import CMAP, COLOURS, STATUS_COLOURS
+from facemesh.view.take import MODES, QUANTITIES, Take
+
+pv = pyvista("the face viewer")
+
+__all__ = ["FaceScene", "CMAP", "COLOURS", "STATUS_COLOURS"]
+
+
+def _rgb(hex_colour: str) -> np.ndarray:
+    return np.array([int(hex_colour[i : i + 2], 16) for i in (1, 3, 5)], dtype=np.uint8)
+
+
+_STATUS_RGB = np.zeros((256, 3), dtype=np.uint8)
+for _code, _hex in STATUS_COLOURS.items():
+    _STATUS_RGB[_code] = _rgb(_hex)
+
+
+def _set_points(mesh, actor, points: np.ndarray, rgb: np.ndarray | None = None) -> None:
+    """Replace a point cloud's points (any number; hidden when none)."""
+    actor.SetVisibility(len(points) > 0)
+    if not len(points):
+        return
+    cloud = pv.PolyData(points)
+    if rgb is not None:
+        cloud.point_data["rgb"] = rgb
+    mesh.copy_from(cloud)
+
+
+class FaceScene:
+    """A take drawn in a pyvista plotter; one frame at a time.
+
+    Parameters
+    ----------
+    take : Take
+    plotter : pyvista.Plotter
+        Where to draw (offscreen or a window).
+    mode : {"area", "stretch", "displacement"}
+        The colour quantity.
+    stabilise : bool
+        Remove the head motion.
+    labels : bool
+        Show marker labels.
+    frame : int
+        The first frame shown.
+
+    Attributes
+    ----------
+    frame : int
+        The frame shown (index 0..F-1).
+    mode : str
+    stabilise : bool
+    labels : bool
+    """
+
+    def __init__(self, take: Take, *, plotter, mode: str = "stretch", stabilise: bool = False,
+                 labels: bool = False, frame: int = 0):
+        if mode not in QUANTITIES:
+            raise FacemeshError(f"mode must be one of {list(MODES)}; got {mode!r}")
+        self.take = take
+        self.plotter = plotter
+        self.mode = mode
+        self.stabilise = bool(stabilise)
+        self.labels = bool(labels)
+        self.frame = take.frame_index(frame)
+        W, H = plotter.window_size
+        scale = max(min(W, H) / 480.0, 0.6)
+        self._scale = scale
+        tpl = take.template
+        N = tpl.n_labels
+        plotter.set_background(COLOURS["background"])
+        faces = np.column_stack([np.full(len(tpl.triangles), 3), tpl.triangles]).ravel()
+        self.surface = pv.PolyData(take.strain.reference.copy(), faces=faces)
+        for key in QUANTITIES:
+            self._surface_data(key)[key] = take.values[key][self.frame]
+        self._surface_actor = plotter.add_mesh(
+            self.surface, scalars=mode, cmap=CMAP, clim=(-1.0, 1.0), nan_color=COLOURS["nan"],
+            show_scalar_bar=False, show_edges=True, edge_color=COLOURS["edge"], line_width=max(1.0, scale),
+            ambient=0.7, diffuse=0.35, specular=0.0, reset_camera=False,
+        )
+        self.markers = pv.PolyData(take.strain.reference.copy())
+        self.markers.point_data["rgb"] = np.zeros((N, 3), dtype=np.uint8)
+        self.markers.point_data["names"] = np.array(tpl.labels)
+        self._marker_actor = plotter.add_mesh(
+            self.markers, scalars="rgb", rgb=True, render_points_as_spheres=True,
+            point_size=11 * scale, reset_camera=False,
+        )
+        # filled and missing markers again, larger, over the others
+        self.highlights = pv.PolyData(np.zeros((1, 3)))
+        self.highlights.point_data["rgb"] = np.zeros((1, 3), dtype=np.uint8)
+        self._highlight_actor = plotter.add_mesh(
+            self.highlights, scalars="rgb", rgb=True, render_points_as_spheres=True, point_size=17 * scale,
+            reset_camera=False,
+        )
+        self.ghosts = pv.PolyData(np.zeros((1, 3)))
+        self._ghost_actor = plotter.add_mesh(
+            self.ghosts, color=COLOURS["ghost"], render_points_as_spheres=True, point_size=11 * scale,
+            reset_camera=False,
+        )
+        self._label_actor = plotter.add_point_labels(
+            self.markers, "names", show_points=False, always_visible=True, font_size=int(11 * scale),
+            text_color=COLOURS["text"], shape=None, margin=0, reset_camera=False,
+        )
+        self._bar = plotter.add_scalar_bar(
+            title=QUANTITIES[mode].title, mapper=self._surface_actor.mapper, vertical=True,
+            position_x=0.84, position_y=0.22, width=0.07, height=0.6, n_labels=5, fmt="%+.0f",
+            color=COLOURS["text"], title_font_size=int(12 * scale), label_font_size=int(11 * scale),
+        )
+        self._text = plotter.add_text("", position="upper_left", font_size=max(7, int(9 * scale)),
+                                      color=COLOURS["text"], name="facemesh-info")
+        self._text.SetMaximumFontSize(int(12 * scale))
+        self._text.SetMinimumFontSize(int(10 * scale))
+        plotter.add_legend(
+            [["measured", COLOURS["measured"]], ["filled", COLOURS["filled"]],
+             ["missing", COLOURS["missing"]], ["ghost", COLOURS["ghost"]]],
+            bcolor=COLOURS["background"], face="circle", loc="lower left", size=(0.14, 0.14),
+        )
+        self._frame_camera()
+        self.set_mode(mode)
+        self.update()
+
+    def _surface_data(self, key: str):
+        """The surface's cell or point data, where quantity ``key`` lives."""
+        return self.surface.cell_data if QUANTITIES[key].on == "cell" else self.surface.point_data
+
+    # -- state --------------------------------------------------------------
+    def set_frame(self, frame: int) -> None:
+        """Show frame ``frame`` (index; negative counts from the end)."""
+        self.frame = self.take.frame_index(frame)
+        self.update()
+
+    def set_mode(self, mode: str) -> None:
+        """Colour by ``mode``: ``"area"``, ``"stretch"`` or ``"displacement"``."""
+        if mode not in QUANTITIES:
+            raise FacemeshError(f"mode must be one of {list(MODES)}; got {mode!r}")
+        self.mode = mode
+        q = QUANTITIES[mode]
+        lim = self.take.limits[mode]
+        mapper = self._surface_actor.mapper
+        if q.on == "cell":
+            mapper.SetScalarModeToUseCellFieldData()
+        else:
+            mapper.SetScalarModeToUsePointFieldData()
+        mapper.SelectColorArray(mode)
+        mapper.SetScalarRange(-lim, lim)
+        mapper.lookup_table.scalar_range = (-lim, lim)
+        self._bar.SetTitle(q.title)
+        self._update_text()
+
+    def set_stabilise(self, on: bool) -> None:
+        """Remove the head motion (``True``) or show it."""
+        self.stabilise = bool(on)
+        self.update()
+
+    def set_labels(self, on: bool) -> None:
+        """Show or hide the marker labels."""
+        self.labels = bool(on)
+        self._label_actor.SetVisibility(self.labels)
+
+    # -- drawing ------------------------------------------------------------
+    def update(self) -> None:
+        """Move everything to the current frame and settings (no render)."""
+        take, f = self.take, self.frame
+        markers, ghosts = take.view_points(f, stabilise=self.stabilise)
+        self.surface.points = markers
+        for key in QUANTITIES:
+            self._surface_data(key)[key] = take.values[key][f]
+        rgb = _STATUS_RGB[take.status[f]]
+        self.markers.points = markers
+        self.markers.point_data["rgb"] = rgb
+        odd = take.status[f] != MEASURED
+        _set_points(self.highlights, self._highlight_actor, markers[odd], rgb[odd])
+        _set_points(self.ghosts, self._ghost_actor, ghosts)
+        self._label_actor.SetVisibility(self.labels)
+        self._update_text()
+
+    def info_text(self) -> str:
+        """The text in the corner: take, frame, time, colour and view mode."""
+        take, f = self.take, self.frame
+        st = take.status[f]
+        flags = []
+        if (st == MISSING).any():
+            flags.append(f"{int((st == MISSING).sum())} missing")
+        if np.isin(st, (INTERPOLATED, PREDICTED)).any():
+            flags.append(f"{int(np.isin(st, (INTERPOLATED, PREDICTED)).sum())} filled")
+        n_ghosts = int((~np.isnan(take.ghosts[f]).any(1)).sum())
+        if n_ghosts:
+            flags.append(f"{n_ghosts} ghost{'s' if n_ghosts > 1 else ''}")
+        return (
+            f"{take.name}   frame {int(take.frames[f])} ({f + 1}/{take.n_frames})   t = {take.times[f]:.3f} s\n"
+            f"{QUANTITIES[self.mode].title}{'   stabilised' if self.stabilise else ''}"
+            + (f"\n{', '.join(flags)}" if flags else "")
+        )
+
+    def help_text(self) -> str:
+        """The text in the upper right corner (nothing here; the window lists its keys)."""
+        return ""
+
+    def _update_text(self) -> None:
+        self._text.SetText(2, self.info_text())  # a vtkCornerAnnotation; 2 = upper left
+        self._text.SetText(3, self.help_text())  # 3 = upper right
+
+    def _frame_camera(self) -> None:
+        lo, hi = self.take.view_extent(stabilise=False)
+        slo, shi = self.take.view_extent(stabilise=True)
+        lo, hi = np.minimum(lo, slo), np.maximum(hi, shi)
+        centre = 0.5 * (lo + hi)
+        size = hi - lo
+        W, H = self.plotter.window_size
+        # the face in the middle 80 % of the height: text above, legend and slider below
+        half = 0.5 * max(size[1], size[0] * H / W) / 0.8
+        dist = half / np.tan(np.radians(15.0)) + 0.5 * size[2]
+        centre = centre + np.array([0.0, -0.05 * half, 0.0])
+        cam = self.plotter.camera
+        cam.view_angle = 30.0
+        cam.focal_point = tuple(centre)
+        cam.position = tuple(centre + np.array([0.0, 0.0, -dist]))
+        cam.up = (0.0, 1.0, 0.0)
+        self.plotter.renderer.ResetCameraClippingRange()
+
+    def render(self) -> None:
+        """Render the current frame."""
+        self.plotter.render()
+
+    def image(self) -> np.ndarray:
+        """(H, W, 3) uint8: the current frame rendered."""
+        self.plotter.renderer.ResetCameraClippingRange()
+        self.plotter.render()  # screenshot() itself renders the first time only
+        return np.asarray(self.plotter.screenshot(return_img=True))[..., :3]
+
+    def project(self, points: np.ndarray) -> np.ndarray:
+        """Pixel coordinates of view-coordinate points in :meth:`image`.
+
+        Parameters
+        ----------
+        points : (K, 3) float
+
+        Returns
+        -------
+        (K, 2) float
+            ``(column, row)``, row 0 at the top of the image.
+        """
+        ren = self.plotter.renderer
+        W, H = self.plotter.window_size
+        m = ren.GetActiveCamera().GetCompositeProjectionTransformMatrix(ren.GetTiledAspectRatio(), -1, 1)
+        M = np.array([[m.GetElement(i, j) for j in range(4)] for i in range(4)])
+        h = np.column_stack([np.asarray(points, float), np.ones(len(points))]) @ M.T
+        ndc = h[:, :2] / h[:, 3:4]
+        return np.column_stack([(ndc[:, 0] + 1) * 0.5 * W, H - (ndc[:, 1] + 1) * 0.5 * H])
+
+    def centroids(self) -> np.ndarray:
+        """(T, 3) float: the current frame's triangle centroids in view coordinates."""
+        return np.asarray(self.surface.points)[self.take.template.triangles].mean(1)
