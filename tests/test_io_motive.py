@@ -292,11 +292,11 @@ def test_binary_and_bad_encodings(tmp_path, data, match):
 
 
 def test_unknown_extension_and_format(tmp_path):
-    with pytest.raises(CaptureFormatError, match=r"unsupported file type '\.c3d'.*\.csv"):
-        read_capture(tmp_path / "take.c3d")
+    with pytest.raises(CaptureFormatError, match=r"unsupported file type '\.fbx'.*\.csv"):
+        read_capture(tmp_path / "take.fbx")
     p = write(tmp_path, simple_take())
-    with pytest.raises(CaptureFormatError, match="unknown format 'trc'"):
-        read_capture(p, format="trc")
+    with pytest.raises(CaptureFormatError, match="unknown format 'fbx'"):
+        read_capture(p, format="fbx")
     with pytest.raises(CaptureFormatError, match="not a capture CSV"):
         read_capture(write(tmp_path, "a,b,c\n1,2,3\n", "other.csv"))
 

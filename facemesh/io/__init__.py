@@ -6,7 +6,11 @@
   exports (see :mod:`facemesh.io.motive`, which also documents the status
   sidecar files and their codes);
 * :func:`read_wide_csv` / :func:`write_wide_csv`: one row per frame,
-  ``Frame,Time,NoseX,NoseY,NoseZ,...`` (see :mod:`facemesh.io.wide`).
+  ``Frame,Time,NoseX,NoseY,NoseZ,...`` (see :mod:`facemesh.io.wide`);
+* :func:`read_c3d` / :func:`write_c3d`: C3D files, with ezc3d (see
+  :mod:`facemesh.io.c3d`);
+* :func:`read_trc` / :func:`write_trc`: TRC marker files in OpenSim's layout
+  (see :mod:`facemesh.io.trc`).
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ from pathlib import Path
 
 from facemesh.capture import Capture
 from facemesh.errors import CaptureFormatError
+from facemesh.io.c3d import read_c3d, write_c3d
 from facemesh.io.motive import (
     INTERPOLATED,
     MEASURED,
@@ -31,6 +36,7 @@ from facemesh.io.motive import (
     status_path,
     write_motive_csv,
 )
+from facemesh.io.trc import read_trc, write_trc
 from facemesh.io.wide import _parse_wide, is_wide_header, read_wide_csv, write_wide_csv
 
 __all__ = [
@@ -39,6 +45,10 @@ __all__ = [
     "write_motive_csv",
     "read_wide_csv",
     "write_wide_csv",
+    "read_c3d",
+    "write_c3d",
+    "read_trc",
+    "write_trc",
     "status_path",
     "SUPPORTED_EXTENSIONS",
     "FORMATS",
@@ -50,9 +60,9 @@ __all__ = [
 ]
 
 #: File extensions :func:`read_capture` reads.
-SUPPORTED_EXTENSIONS = (".csv",)
+SUPPORTED_EXTENSIONS = (".csv", ".c3d", ".trc")
 #: Values of ``read_capture(..., format=)``.
-FORMATS = ("motive", "wide")
+FORMATS = ("motive", "wide", "c3d", "trc")
 
 
 def read_capture(path, *, format: str | None = None, rate: float | None = None) -> Capture:
@@ -63,8 +73,9 @@ def read_capture(path, *, format: str | None = None, rate: float | None = None) 
     path : str or os.PathLike
         The file.  ``.csv`` files are Motive exports when the first row starts
         with ``Format Version``, wide CSVs when it is ``Frame,Time,...X,...``
-        (or only ``NameX,NameY,NameZ`` columns).
-    format : {"motive", "wide"}, optional
+        (or only ``NameX,NameY,NameZ`` columns); ``.c3d`` and ``.trc`` files
+        are C3D and TRC files.
+    format : {"motive", "wide", "c3d", "trc"}, optional
         Skip the detection (and the extension check).
     rate : float, optional
         Frame rate in Hz for files that do not give one (a wide CSV without a
@@ -90,8 +101,13 @@ def read_capture(path, *, format: str | None = None, rate: float | None = None) 
     elif p.suffix.lower() not in SUPPORTED_EXTENSIONS:
         raise CaptureFormatError(
             f"unsupported file type {p.suffix or '(no extension)'!r}; facemesh reads "
-            f"{', '.join(SUPPORTED_EXTENSIONS)} files (Motive CSV exports and wide CSVs)",
+            f"{', '.join(SUPPORTED_EXTENSIONS)} files (Motive CSV exports, wide CSVs, C3D, TRC)",
             path=p)
+    kind = format or {".c3d": "c3d", ".trc": "trc"}.get(p.suffix.lower())
+    if kind == "c3d":
+        return read_c3d(p)
+    if kind == "trc":
+        return read_trc(p)
     text = _read_text(p)
     if format == "motive":
         return _parse_motive(text, p, rate=rate)

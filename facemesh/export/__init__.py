@@ -1,0 +1,334 @@
+"""Export labelled captures: animated face meshes and labelled markers.
+
+:func:`export` writes a labelled capture to the format its extension names:
+
+=================  =======  =====  ==========================================
+extension          up       units  for
+=================  =======  =====  ==========================================
+``.glb .gltf``     y        m      glTF 2.0 morph animation: Blender, three.js,
+                                   web viewers (metres and Y up by definition)
+``.pc2``           y        m      point cache + neutral ``.obj``: Blender
+                                   Mesh Cache, 3ds Max, Houdini
+``.mdd``           y        m      point cache + neutral ``.obj``: Blender
+                                   Mesh Cache, LightWave, Houdini
+``.usd .usda       y        cm     USD stage: Maya, Houdini, Omniverse,
+.usdc``                            usdview (``metersPerUnit`` is written)
+``.pvd``           y        m      VTK time series, one ``.vtp`` per frame:
+                                   ParaView, pyvista
+``.obj .ply``      y        m      one mesh file per frame (``OUT_####.obj``)
+``.c3d``           z        mm     labelled markers: Vicon, Visual3D, Qualisys,
+                                   Motive, OpenSim
+``.trc``           y        mm     labelled markers: OpenSim
+``.csv``           y        m      labelled markers, Motive layout
+=================  =======  =====  ==========================================
+
+Meshes have the template's markers as vertices, in label order, and its
+triangles as faces; every vertex has a position in every frame
+(:func:`complete_positions` fills missing markers), and the filled ones are
+flagged where the format allows (glTF extras, USD primvar ``observed``, VTK
+and PLY ``observed`` arrays).  Marker files keep missing markers missing.
+
+Format writers live in :mod:`facemesh.export.gltf`, ``.cache``, ``.usd``,
+``.vtk``, ``.meshseq`` and :mod:`facemesh.io.c3d` / :mod:`facemesh.io.trc`;
+their optional dependencies (pygltflib, usd-core, ezc3d) are imported when
+used.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from facemesh.errors import FacemeshError
+from facemesh.export._axes import UNITS, UP_AXES, check_axes
+from facemesh.export._common import (
+    Completion,
+    MeshAnimation,
+    as_capture,
+    complete_positions,
+    infer_template,
+    mesh_animation,
+)
+
+__all__ = [
+    "export",
+    "export_demo",
+    "DemoFiles",
+    "ExportResult",
+    "ExportFormat",
+    "FORMATS",
+    "format_for",
+    "complete_positions",
+    "Completion",
+    "infer_template",
+    "as_capture",
+    "mesh_animation",
+    "MeshAnimation",
+    "UNITS",
+    "UP_AXES",
+]
+
+
+@dataclass(frozen=True)
+class ExportFormat:
+    """One output format.
+
+    Attributes
+    ----------
+    name : str
+        Short name, e.g. ``"glb"``.
+    extensions : tuple of str
+    kind : {"mesh", "markers"}
+    up, units : str
+        Defaults: what the target tools expect.
+    fixed : bool
+        The format defines its axes and units (glTF, Motive CSV).
+    writer : str
+        ``module:function``.
+    extra : str or None
+        The facemesh extra that installs its dependency.
+    tools : str
+        Who reads it.
+    """
+
+    name: str
+    extensions: tuple
+    kind: str
+    up: str
+    units: str
+    writer: str
+    tools: str
+    fixed: bool = False
+    extra: str | None = None
+
+
+#: Every format, in ``--help`` order.
+FORMATS = (
+    ExportFormat("gltf", (".glb", ".gltf"), "mesh", "y", "m", "facemesh.export.gltf:write_gltf",
+                 "glTF 2.0 morph animation (Blender, three.js, web viewers)", fixed=True, extra="gltf"),
+    ExportFormat("pc2", (".pc2",), "mesh", "y", "m", "facemesh.export.cache:write_pc2",
+                 "PC2 point cache + neutral OBJ (Blender Mesh Cache, 3ds Max, Houdini)"),
+    ExportFormat("mdd", (".mdd",), "mesh", "y", "m", "facemesh.export.cache:write_mdd",
+                 "MDD point cache + neutral OBJ (Blender Mesh Cache, LightWave, Houdini)"),
+    ExportFormat("usd", (".usd", ".usda", ".usdc"), "mesh", "y", "cm", "facemesh.export.usd:write_usd",
+                 "USD stage (Maya, Houdini, Omniverse, usdview)", extra="usd"),
+    ExportFormat("pvd", (".pvd",), "mesh", "y", "m", "facemesh.export.vtk:write_pvd",
+                 "VTK time series, one .vtp per frame (ParaView, pyvista)"),
+    ExportFormat("obj", (".obj",), "mesh", "y", "m", "facemesh.export.meshseq:write_obj_sequence",
+                 "one OBJ per frame, OUT_####.obj"),
+    ExportFormat("ply", (".ply",), "mesh", "y", "m", "facemesh.export.meshseq:write_ply_sequence",
+                 "one binary PLY per frame, OUT_####.ply"),
+    ExportFormat("c3d", (".c3d",), "markers", "z", "mm", "facemesh.io.c3d:write_c3d",
+                 "labelled markers (Vicon, Visual3D, Qualisys, Motive, OpenSim)", extra="c3d"),
+    ExportFormat("trc", (".trc",), "markers", "y", "mm", "facemesh.io.trc:write_trc",
+                 "labelled markers, OpenSim layout"),
+    ExportFormat("csv", (".csv",), "markers", "y", "m", "facemesh.io.motive:write_motive_csv",
+                 "labelled markers, Motive layout", fixed=True),
+)
+
+
+def format_for(path) -> ExportFormat:
+    """The format an output path's extension names.
+
+    Raises
+    ------
+    FacemeshError
+        On an extension no format has.
+    """
+    suffix = Path(path).suffix.lower()
+    for fmt in FORMATS:
+        if suffix in fmt.extensions:
+            return fmt
+    known = " ".join(e for f in FORMATS for e in f.extensions)
+    raise FacemeshError(f"unknown output type {suffix or '(no extension)'!r}; facemesh writes {known}", path=path)
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """What :func:`export` wrote.
+
+    Attributes
+    ----------
+    path : pathlib.Path
+        The output asked for.
+    files : tuple of pathlib.Path
+        Every file written.
+    format : str
+        :attr:`ExportFormat.name`.
+    frames : int
+    points : int
+        Vertices (meshes) or marker columns (marker files).
+    up, units : str
+    filled : int
+        Mesh vertex samples that were not measured (0 for marker files, which
+        keep missing markers missing).
+    details : dict
+        Format specifics, e.g. glTF ``mode``, ``targets``, ``max_error_m``.
+    """
+
+    path: Path
+    files: tuple
+    format: str
+    frames: int
+    points: int
+    up: str
+    units: str
+    filled: int = 0
+    details: dict = field(default_factory=dict)
+
+    def summary(self) -> str:
+        """One line: what was written."""
+        what = "vertices" if self.format in _MESH else "markers"
+        text = (f"wrote {self.path} ({self.format}: {self.frames} frames, {self.points} {what}, "
+                f"{self.units}, {self.up.upper()} up")
+        if self.format in _MESH:
+            text += f", {self.filled} vertex samples filled"
+        if "mode" in self.details:
+            text += (f"; {self.details['mode']} mode, {self.details['targets']} morph targets, "
+                     f"max vertex error {self.details['max_error_m'] * 1000:.4f} mm")
+        if self.path not in self.files:
+            return text + f"; {len(self.files)} files, {self.files[0].name} to {self.files[-1].name})"
+        others = [f.name for f in self.files if f != self.path]
+        if len(others) > 1:
+            return text + f"; and {len(others)} more files)"
+        return text + (f"; and {others[0]})" if others else ")")
+
+
+_MESH = {f.name for f in FORMATS if f.kind == "mesh"}
+
+
+def _function(spec: str):
+    module, name = spec.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def export(path, data, template=None, *, rate: float | None = None, up: str | None = None,
+           units: str | None = None, mode: str = "auto", max_error: float = 1e-4,
+           rest_frame: int | None = None, unlabeled: bool = True) -> ExportResult:
+    """Export a labelled capture to the format named by the extension of ``path``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The output; its extension picks the format (see the module
+        docstring).  Everything is written atomically: a failed export
+        leaves no partial output.
+    data : Capture, LabelResult or (F, N, 3) float
+        A labelled capture (e.g. read from a labelled CSV), a labelling, or
+        positions in metres (NaN = not seen) in the label order of
+        ``template``.
+    template : Template or str, optional
+        The mesh: default the labelling's, or the one the capture's names
+        point to (``face19:Nose``).  Required with positions.
+    rate : float, optional
+        Frame rate in Hz, for positions.
+    up : {"y", "z"}, optional
+        Default: the format's (see :data:`FORMATS`).
+    units : {"m", "cm", "mm"}, optional
+        Default: the format's.
+    mode : {"auto", "exact", "compact"}
+        glTF only: one morph target per frame, or PCA targets (see
+        :mod:`facemesh.export.gltf`).
+    max_error : float
+        glTF compact mode: largest vertex error, metres (default 0.1 mm).
+    rest_frame : int, optional
+        Frame index of the neutral mesh (the OBJ beside a point cache; the
+        reference of VTK strain and displacement).  Default: the first frame
+        for the OBJ, the take's median head-fixed shape for strain.
+    unlabeled : bool
+        Marker files: keep the unassigned ``Unlabeled:N`` columns.
+
+    Returns
+    -------
+    ExportResult
+
+    Raises
+    ------
+    FacemeshError
+        An unknown extension, options a format does not take, data that does
+        not fit the template, an output that cannot be written.
+    MissingExtraError
+        When the format's optional dependency is not installed.
+    """
+    fmt = format_for(path)
+    up = fmt.up if up is None else up
+    units = fmt.units if units is None else units
+    up, units = check_axes(up, units)
+    if fmt.fixed and (up, units) != (fmt.up, fmt.units):
+        raise FacemeshError(
+            f"{fmt.name} files are {fmt.units} with {fmt.up.upper()} up by definition; "
+            f"drop the up/units options", path=path)
+    write = _function(fmt.writer)
+    path = Path(os.fspath(path))
+    if fmt.kind == "markers":
+        capture, _ = as_capture(data, template, rate=rate)
+        if fmt.name == "csv":
+            cols = [m for m, x in enumerate(capture.labels) if x is not None or unlabeled]
+            written = write(path, capture.select(cols))
+        else:
+            written = write(path, capture, up=up, units=units, unlabeled=unlabeled)
+        n = sum(1 for x in capture.labels if x is not None or unlabeled)
+        files = [Path(written)]
+        if capture.status is not None and fmt.name in ("csv", "trc"):
+            from facemesh.io.motive import status_path
+
+            files.append(status_path(written))
+        return ExportResult(Path(written), tuple(files), fmt.name, capture.n_frames, n, up, units)
+    anim = mesh_animation(data, template, rate=rate, up=up, units=units, rest_frame=rest_frame)
+    options = {"mode": mode, "max_error": max_error} if fmt.name == "gltf" else {}
+    details = write(path, anim, **options)
+    files = sorted(details.pop("files"), key=lambda f: f != path)  # the main file first
+    return ExportResult(path, tuple(files), fmt.name, anim.n_frames, anim.n_vertices, up, units,
+                        anim.n_filled, details)
+
+
+@dataclass(frozen=True)
+class DemoFiles:
+    """What :func:`export_demo` wrote.
+
+    Attributes
+    ----------
+    written : tuple of ExportResult
+    skipped : dict of str to str
+        Extension -> why it was not written (its optional dependency is
+        missing, with the install command).
+    """
+
+    written: tuple = ()
+    skipped: dict = field(default_factory=dict)
+
+    def lines(self) -> list[str]:
+        """One line per file: what was written, or why not."""
+        return [r.summary() for r in self.written] + [f"{ext} not written: {why}" for ext, why in self.skipped.items()]
+
+
+def export_demo(outdir, data, template=None, *, stem: str = "demo") -> DemoFiles:
+    """Write ``<stem>.glb`` and ``<stem>.c3d`` of a labelled capture, for ``facemesh demo``.
+
+    Parameters
+    ----------
+    outdir : str or os.PathLike
+        An existing folder.
+    data : Capture or LabelResult
+        The labelled capture.
+    template : Template or str, optional
+    stem : str
+        File name stem.
+
+    Returns
+    -------
+    DemoFiles
+        A format whose optional dependency (pygltflib, ezc3d) is missing is
+        skipped, not an error.
+    """
+    from facemesh.errors import MissingExtraError
+
+    written, skipped = [], {}
+    for ext in (".glb", ".c3d"):
+        try:
+            written.append(export(Path(outdir) / f"{stem}{ext}", data, template))
+        except MissingExtraError as exc:
+            skipped[ext] = str(exc)
+    return DemoFiles(tuple(written), skipped)
