@@ -30,7 +30,26 @@ def cmd_demo(args) -> int:
         print(f"synthetic capture: {raw}")
         print(f"against the generator's ground truth: {ok} of {int(obs.sum())} marker samples right, {wrong} wrong")
     print(format_summary(result, out))
+    _extras(outdir, result)
     return 0
+
+
+def _extras(outdir: Path, result) -> None:
+    """The demo's exports and QA report; a missing optional extra is said, not fatal."""
+    from facemesh.errors import MissingExtraError
+    from facemesh.export import export_demo
+
+    files = export_demo(outdir, result, stem="demo_labelled")
+    for line in files.lines():
+        print(line)
+    try:
+        from facemesh.report import write_report
+
+        rep = write_report(outdir / "report.html", result)
+    except MissingExtraError as exc:
+        print(f"skipped the QA report: {exc}")
+    else:
+        print(f"wrote {rep.path}" + "".join(f" ({n})" for n in rep.notes))
 
 
 

@@ -289,6 +289,27 @@ class LabelStats:
     residual: np.ndarray
 
 
+def _pack_columns(mask: np.ndarray) -> list[list[int]]:
+    """Group the columns of an ``(F, M)`` mask into as few packs as possible
+    whose frame spans do not overlap (interval scheduling, first fit)."""
+    cols = np.flatnonzero(mask.any(0))
+    if not len(cols):
+        return []
+    first = mask[:, cols].argmax(0)
+    last = mask.shape[0] - 1 - mask[::-1, cols].argmax(0)
+    packs, ends = [], []
+    for i in np.argsort(first, kind="stable"):
+        for k, e in enumerate(ends):
+            if e < first[i]:
+                packs[k].append(int(cols[i]))
+                ends[k] = last[i]
+                break
+        else:
+            packs.append([int(cols[i])])
+            ends.append(last[i])
+    return packs
+
+
 @dataclass(eq=False)
 class LabelResult:
     """The labelling of a capture.
@@ -342,21 +363,29 @@ class LabelResult:
 
     def to_capture(self, *, keep_unassigned: bool = True, set_name: str | None = None) -> Capture:
         """The labelled capture: one column per label (``<set>:<label>``), then
-        every capture column that still holds unassigned points, under its own
-        ``Unlabeled:N`` name, so no data is lost."""
+        the points given no label, so no data is lost.
+
+        Unassigned points keep their source column's ``Unlabeled:N`` name.
+        Source columns whose unassigned points do not overlap in time share
+        an output column (named after the first of them), so a take full of
+        flickering reflections still makes a compact file.
+        """
         name = set_name or self.template.name
         pts = [self.positions()]
         names = [f"{name}:{l}" for l in self.labels]
         ids = [""] * len(names)
         if keep_unassigned:
             un = self.unassigned()
-            cols = np.flatnonzero(un.any(0))
-            extra = np.where(un[:, cols, None], self.capture.points[:, cols], np.nan)
-            pts.append(extra)
-            for c in cols:
-                n = self.capture.names[c]
+            packs = _pack_columns(un)
+            extra = np.full((self.capture.n_frames, len(packs), 3), np.nan)
+            for k, members in enumerate(packs):
+                for c in members:
+                    rows = un[:, c]
+                    extra[rows, k] = self.capture.points[rows, c]
+                n = self.capture.names[members[0]]
                 names.append(n if n.startswith(UNLABELED) else f"{UNLABELED}:{n}")
-                ids.append(self.capture.ids[c])
+                ids.append(self.capture.ids[members[0]])
+            pts.append(extra)
         meta = dict(self.capture.metadata)
         return Capture(
             np.concatenate(pts, axis=1), self.capture.rate, frames=self.capture.frames,
@@ -490,12 +519,18 @@ def _anchored(H: np.ndarray, P: np.ndarray, *, tau: float) -> np.ndarray:
     return out
 
 
-def _distances(tr: Tracklets, pred: np.ndarray) -> np.ndarray:
+def _distances(tr: Tracklets, pred: np.ndarray, *, block: int = 65536) -> np.ndarray:
     """(P, N) distance of every tracklet point from every label's prediction
-    in its frame; inf where there is no prediction."""
-    diff = tr.position[:, None, :] - pred[tr.frame]
-    d = np.sqrt(np.einsum("pnk,pnk->pn", diff, diff))
-    return np.where(np.isnan(d), np.inf, d)
+    in its frame; inf where there is no prediction.  Computed in blocks of
+    points, so the ``(P, N, 3)`` differences never exist at once."""
+    P, N = len(tr.frame), pred.shape[1]
+    out = np.empty((P, N))
+    for a in range(0, P, block):
+        b = min(a + block, P)
+        diff = tr.position[a:b, None, :] - pred[tr.frame[a:b]]
+        out[a:b] = np.sqrt(np.einsum("pnk,pnk->pn", diff, diff))
+    out[np.isnan(out)] = np.inf
+    return out
 
 
 def _scores(tr: Tracklets, d: np.ndarray, gates: np.ndarray):
@@ -619,8 +654,8 @@ def label_capture(
     gate: float = 0.008,
     link_gate: float = 0.012,
     max_iterations: int = 6,
-    chunk_frames: int = 20000,
-    overlap: int = 400,
+    chunk_frames: int = 8192,
+    overlap: int = 300,
     progress=None,
 ) -> LabelResult:
     """Label every frame of an unlabelled capture.
