@@ -53,12 +53,12 @@ def head_pose(points: np.ndarray, reference: np.ndarray, weights: np.ndarray, *,
 
 def to_head(points, R, t):
     """Capture coordinates ``(F, N, 3)`` to head coordinates."""
-    return np.einsum("fij,fni->fnj", R, points - t[:, None, :])
+    return (points - t[:, None, :]) @ R
 
 
 def from_head(points, R, t):
     """Head coordinates ``(F, N, 3)`` to capture coordinates."""
-    return np.einsum("fij,fnj->fni", R, points) + t[:, None, :]
+    return points @ np.swapaxes(R, 1, 2) + t[:, None, :]
 
 
 class ShapeModel:

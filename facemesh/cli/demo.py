@@ -30,8 +30,27 @@ def cmd_demo(args) -> int:
         print(f"synthetic capture: {raw}")
         print(f"against the generator's ground truth: {ok} of {int(obs.sum())} marker samples right, {wrong} wrong")
     print(format_summary(result, out))
+    _fill(outdir, result, syn)
     _extras(outdir, result)
     return 0
+
+
+def _fill(outdir: Path, result, syn) -> None:
+    """Fill the gaps, write the filled capture with its flags, and score the
+    filled samples against the generator's clean positions."""
+    import numpy as np
+
+    from facemesh import io
+    from facemesh.fill import fill_labelled
+
+    filled = fill_labelled(result)
+    out = io.write_motive_csv(outdir / "demo_filled.csv", filled.capture)
+    f = filled.fill
+    line = f"wrote {out} (gap filling: {int(f.filled.sum())} samples filled, {int(f.unfilled.sum())} left in gaps over 1 s"
+    if result.template.name == syn.template.name and f.filled.any():
+        err = np.linalg.norm(f.points[f.filled] - syn.positions[f.filled], axis=1) * 1000
+        line += f", {np.sqrt(np.mean(err ** 2)):.2f} mm RMSE against the generator's clean positions"
+    print(line + "; flags in " + io.status_path(out).name + ")")
 
 
 def _extras(outdir: Path, result) -> None:

@@ -26,7 +26,9 @@ metres from the file's ``Length Units`` (Meters, Centimeters, Millimeters);
 ``metadata`` keeps the header as read, so ``metadata["Length Units"]`` is the
 original unit.  Empty cells are NaN (not seen); frames whose cells are all
 empty, or that hold only Frame and Time, are kept as empty frames.  Blank
-trailing lines are dropped.
+trailing lines are dropped.  A file cut short is refused as truncated: a last
+line with fewer cells than the axis row and no line end, or fewer frames than
+the header's ``Total Exported Frames``.
 
 Writing
 -------
@@ -81,6 +83,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import os
 import re
 import secrets
@@ -293,7 +296,15 @@ def _first_bad_cell(body: str, names, usecols, first_line: int, path,
 
 
 def _check_widths(body: str, ncols: int, first_line: int, path) -> None:
-    """Reject data lines with more cells than the header (pandas would drop them)."""
+    """Reject data lines with more cells than the header (pandas would drop them),
+    and a last line cut short: fewer cells than the header and no line end."""
+    if body and body[-1] != "\n":
+        last = body[body.rfind("\n") + 1:]
+        if last.strip() and last.count(",") + 1 < ncols:
+            raise CaptureFormatError(
+                f"is truncated: its last line (line {first_line + body.count(chr(10))}) has "
+                f"{last.count(',') + 1} of the header's {ncols} cells and no line end",
+                path=path)
     b = np.frombuffer(body.encode("utf-8"), dtype=np.uint8)
     ends = np.flatnonzero(b == 10)
     if len(b) and b[-1] != 10:
@@ -375,6 +386,26 @@ def _frames_times(frames: np.ndarray, times: np.ndarray | None, rows: np.ndarray
             raise CaptureFormatError(
                 f"missing or invalid time at line {first_line + rows[r]}", path=path)
     return frames, times
+
+
+def _capture(path, *args, **kw) -> Capture:
+    """``Capture(*args, **kw)``, with a value it refuses reported against the file."""
+    try:
+        return Capture(*args, **kw)
+    except FacemeshError as exc:
+        raise CaptureFormatError(exc.problem, path=path) from None
+
+
+def _check_complete(meta: dict, frames: np.ndarray, path) -> None:
+    """Reject a file holding fewer frames than its header says were exported."""
+    try:
+        total = int(float(meta.get("Total Exported Frames", "")))
+    except (ValueError, OverflowError):
+        return
+    if len(frames) < total:
+        raise CaptureFormatError(
+            f"is truncated: its header says {total} frames were exported, but it holds "
+            f"{len(frames)} (the last is frame {frames[-1]})", path=path)
 
 
 def _parse_motive(text: str, path, *, rate: float | None = None,
@@ -481,6 +512,7 @@ def _parse_motive(text: str, path, *, rate: float | None = None,
     ntime = 1 if time_col is not None else 0
     frames, times = _frames_times(values[:, 0], values[:, 1] if ntime else None,
                                   rows_idx, first_data_line, path)
+    _check_complete(meta, frames, path)
 
     unit = meta.get("Length Units", "Meters")
     scale = _UNITS.get(unit.strip().lower())
@@ -507,8 +539,8 @@ def _parse_motive(text: str, path, *, rate: float | None = None,
         meta["skipped"] = ", ".join(f"{n} {what} column{'s' if n != 1 else ''}"
                                     for what, n in skipped.items())
     names_out = [n or f"{UNLABELED}:{k}" for k, n in enumerate(col_names)]
-    cap = Capture(pos.reshape(F, M, 3), fps, frames=frames, times=times, names=names_out,
-                  ids=col_ids, metadata=meta, source=str(path))
+    cap = _capture(path, pos.reshape(F, M, 3), fps, frames=frames, times=times,
+                   names=names_out, ids=col_ids, metadata=meta, source=str(path))
     if status:
         cap.status = _read_status_for(path, cap)
     return cap
@@ -656,24 +688,28 @@ def _check_capture(capture) -> None:
             f"status must have shape {capture.points.shape[:2]}; got {capture.status.shape}")
 
 
-def _data_text(frames: np.ndarray, times: np.ndarray, points: np.ndarray) -> str:
-    """``frame,time,x,y,z,...`` lines, 6 decimals, empty cells for NaN."""
+def _data_text(frames: np.ndarray, times: np.ndarray, points: np.ndarray, *, block: int = 8192):
+    """``frame,time,x,y,z,...`` lines, 6 decimals, empty cells for NaN, as
+    text blocks of ``block`` frames, so memory stays bounded on long takes."""
     F, M, _ = points.shape
     row = "%d,%.6f" + ",%.6f" * (3 * M) + "\n"
-    flat = np.empty((F, 2 + 3 * M))
-    flat[:, 0] = frames
-    flat[:, 1] = times
-    flat[:, 2:] = points.reshape(F, 3 * M)
-    text = "".join([row % tuple(r) for r in flat.tolist()])
-    return text.replace("nan", "") if np.isnan(points).any() else text
+    for a in range(0, F, block):
+        b = min(a + block, F)
+        flat = np.empty((b - a, 2 + 3 * M))
+        flat[:, 0] = frames[a:b]
+        flat[:, 1] = times[a:b]
+        flat[:, 2:] = points[a:b].reshape(b - a, 3 * M)
+        text = "".join([row % tuple(r) for r in flat.tolist()])
+        yield text.replace("nan", "") if np.isnan(flat).any() else text
 
 
 def _temp_for(path: Path) -> Path:
     return path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
 
 
-def _write_temp(path: Path, text: str) -> Path:
-    """Write ``text`` to a new temporary file beside ``path``; return its path."""
+def _write_temp(path: Path, text) -> Path:
+    """Write ``text`` (a string or an iterable of strings) to a new temporary
+    file beside ``path``; return its path."""
     tmp = _temp_for(path)
     try:
         fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
@@ -681,7 +717,8 @@ def _write_temp(path: Path, text: str) -> Path:
         raise FacemeshError(f"cannot write: {exc.strerror or exc}", path=path) from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
+            for piece in [text] if isinstance(text, str) else text:
+                fh.write(piece)
     except (OSError, UnicodeError) as exc:
         tmp.unlink(missing_ok=True)
         raise FacemeshError(f"cannot write: {getattr(exc, 'strerror', None) or exc}",
@@ -697,7 +734,7 @@ def _commit(tmp: Path, path: Path) -> None:
         raise FacemeshError(f"cannot write: {exc.strerror or exc}", path=path) from None
 
 
-def _write_with_status(path, text: str, capture: Capture, names: list[str]) -> Path:
+def _write_with_status(path, text, capture: Capture, names: list[str]) -> Path:
     """Atomically write ``text`` to ``path`` and the status sidecar (or remove a
     stale one); ``names`` are the column names as written in ``text``."""
     path = Path(path)
@@ -801,5 +838,5 @@ def write_motive_csv(path, capture: Capture, *, set_name: str | None = None) -> 
               + descriptor("ID", [_csv_cell(i) for i in capture.ids])
               + "," + "".join(",Position" for _ in range(3 * M)) + "\n"
               + "Frame,Time (Seconds)" + ",X,Y,Z" * M + "\n")
-    text = header + _data_text(capture.frames, capture.times, capture.points)
+    text = itertools.chain([header], _data_text(capture.frames, capture.times, capture.points))
     return _write_with_status(path, text, capture, names)

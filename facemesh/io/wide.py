@@ -19,6 +19,7 @@ for Motive files (see :mod:`facemesh.io.motive`).
 
 from __future__ import annotations
 
+import itertools
 import re
 from pathlib import Path
 
@@ -28,6 +29,7 @@ from facemesh.capture import Capture
 from facemesh.errors import CaptureFormatError
 from facemesh.io.motive import (
     _TIME,
+    _capture,
     _check_capture,
     _check_delimiter,
     _check_values,
@@ -131,8 +133,8 @@ def _parse_wide(text: str, path, *, rate: float | None = None, status: bool = Tr
     if skipped:
         meta["skipped"] = f"{len(skipped)} other column{'s' if len(skipped) != 1 else ''}"
     F, M = len(values), len(groups)
-    cap = Capture(pos.reshape(F, M, 3), fps, frames=frames, times=times,
-                  names=[n for n, _ in groups], metadata=meta, source=str(path))
+    cap = _capture(path, pos.reshape(F, M, 3), fps, frames=frames, times=times,
+                   names=[n for n, _ in groups], metadata=meta, source=str(path))
     if status:
         cap.status = _read_status_for(path, cap)
     return cap
@@ -189,5 +191,5 @@ def write_wide_csv(path, capture: Capture) -> Path:
     """
     _check_capture(capture)
     header = "Frame,Time" + "".join(f",{n}X,{n}Y,{n}Z" for n in capture.names) + "\n"
-    text = header + _data_text(capture.frames, capture.times, capture.points)
+    text = itertools.chain([header], _data_text(capture.frames, capture.times, capture.points))
     return _write_with_status(path, text, capture, capture.names)

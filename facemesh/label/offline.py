@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from facemesh import checks
 from facemesh._shape import ShapeModel, from_head, head_pose, to_head
 from facemesh.capture import UNLABELED, Capture
 from facemesh.errors import LabellingError, RegistrationError
@@ -698,6 +699,7 @@ def label_capture(
     where = capture.source
     if F == 0 or not capture.seen.any():
         raise LabellingError("the capture has no seen points", path=where)
+    checks.check_capture(capture, template)  # too few points, wrong units
     chunk_frames = max(int(chunk_frames), 2 * int(overlap) + 1)
     bounds = list(range(0, F, chunk_frames)) + [F]
     total = (len(bounds) - 1) * (max_iterations + 1) + 1
@@ -726,6 +728,8 @@ def label_capture(
                     seed, idx, reg = _register_seed(tpl, tr, b - w0)
                 except RegistrationError as exc:
                     raise RegistrationError(exc.problem, path=where) from None
+            checks.check_scale(reg.transform.scale, template=tpl, path=where,
+                               units=capture.metadata.get("Length Units") or None, what="the fitted face")
             N = tpl.n_labels
             assign = np.full((F, N), -1, dtype=np.int64)
             resid = np.full((F, N), np.nan, dtype=np.float32)
@@ -758,17 +762,19 @@ def label_capture(
         n_tracklets += int(tr.n)
     stats = _stats(assign, capture, resid)
     step(total - done[0])
-    return LabelResult(
+    result = LabelResult(
         capture=capture, template=tpl, assignment=assign, registration=reg, seed_frame=int(seed),
         stats=stats, ghost_samples=ghosts, n_tracklets=n_tracklets, iterations=iterations,
     )
+    checks.check_layout(result)  # a template with labels the take never shows
+    return result
 
 
 def choose_template(capture: Capture, *, candidates=None, tracklets: Tracklets | None = None):
     """Pick the stock template that fits a capture best.
 
-    The template that explains the most points with the fewest labels left
-    unassigned wins; ties go to the lower residual.
+    The template that explains the most points, less the labels it has that
+    the frame lacks, wins; ties go to the lower residual.
 
     Returns
     -------
@@ -789,7 +795,8 @@ def choose_template(capture: Capture, *, candidates=None, tracklets: Tracklets |
         except RegistrationError as exc:
             errors.append(exc.problem)
             continue
-        key = (reg.n_assigned, -(tpl.n_labels - reg.n_assigned), -reg.rms)
+        # labels explained, less labels the template has but the frame lacks
+        key = (2 * reg.n_assigned - tpl.n_labels, -reg.rms)
         if best is None or key > best[0]:
             best = (key, tpl, seed, idx, reg)
     if best is None:

@@ -1,0 +1,205 @@
+"""How good each label is: a per-label quality report.
+
+:func:`label_quality` gathers, for every label of a labelling and/or a gap
+fill, the fraction of frames it was seen, its gaps and the longest one, the
+samples filled and how, re-identifications, swaps repaired, the labelling
+residual, the fill model's error and a confidence, as a JSON-ready dict.
+:func:`write_quality` stores it beside an output (``take.csv`` ->
+``take.quality.json``) atomically; :func:`format_quality` makes the table the
+command line prints.
+
+The report::
+
+    {
+      "format": "facemesh-quality", "version": 1,
+      "template": "face19", "frames": 3184, "rate": 90.0,
+      "registration": {"rms_mm": 1.42, "confidence": 0.91},   # or null
+      "max_gap_s": 1.0,                                        # or null
+      "codes": {"0": "missing", "1": "measured", ...},
+      "labels": {
+        "Nose": {
+          "seen_pct": 98.2,           # frames measured, %
+          "gaps": 3,                  # runs of frames not measured
+          "longest_gap": 40,          # frames
+          "longest_gap_s": 0.444,
+          "interpolated": 12,         # samples filled by PCHIP
+          "predicted": 45,            # samples filled by the shape model
+          "unfilled": 0,              # samples left missing
+          "reidentified": 3,          # null without a labelling
+          "swaps_repaired": 0,        # null without a labelling
+          "residual_mm": 0.31,        # labelling residual; null if unknown
+          "model_rms_mm": 0.42,       # fill model's cross-validated error
+          "confidence": 0.89
+        }, ...
+      }
+    }
+
+``confidence`` (0 to 1) is a heuristic: the registration confidence (1 when
+unknown) times the fraction of frames with a trustworthy position (measured
+and interpolated samples count 1, predicted samples
+``exp(-(model_rms / 1.5 mm)^2)``, missing samples 0) times
+``exp(-(residual / 2 mm)^2)`` (1 when unknown).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from facemesh.errors import FacemeshError
+from facemesh.io.motive import INTERPOLATED, MEASURED, MISSING, PREDICTED, STATUS_CODES, _commit, _write_temp
+
+__all__ = ["label_quality", "write_quality", "quality_path", "format_quality", "FORMAT", "VERSION"]
+
+FORMAT = "facemesh-quality"
+VERSION = 1
+
+#: Scales of the confidence heuristic, metres.
+PREDICTED_SCALE = 1.5e-3
+RESIDUAL_SCALE = 2.0e-3
+
+
+def _mm(value) -> float | None:
+    v = float(value)
+    return round(v * 1000, 3) if np.isfinite(v) else None
+
+
+def _gap_stats(measured: np.ndarray):
+    """Per column of ``measured`` (F, N) bool: number of gaps and longest gap (frames)."""
+    F, N = measured.shape
+    pad = np.ones((1, N), np.int8)
+    d = np.diff(np.concatenate([pad, measured.astype(np.int8), pad]), axis=0).T
+    col, start = np.nonzero(d == -1)
+    _, stop = np.nonzero(d == 1)
+    gaps = np.bincount(col, minlength=N)
+    longest = np.zeros(N, np.int64)
+    np.maximum.at(longest, col, stop - start)
+    return gaps, longest
+
+
+def label_quality(*, labelling=None, filled=None) -> dict:
+    """The per-label quality report (see the module docstring).
+
+    Parameters
+    ----------
+    labelling : LabelResult, optional
+        Gives re-identifications, swaps repaired, residuals and the
+        registration.
+    filled : FilledCapture or FillResult, optional
+        Gives the status of every sample (what was filled, and how) and the
+        fill model's error.  Without it, the labelling's seen samples count as
+        measured and nothing as filled.
+
+    Returns
+    -------
+    dict
+        JSON-ready.
+
+    Raises
+    ------
+    FacemeshError
+        When neither is given, or they disagree on labels or frames.
+    """
+    fill = getattr(filled, "fill", filled)
+    if labelling is None and fill is None:
+        raise FacemeshError("label_quality needs a labelling, a fill or both")
+    if fill is not None:
+        labels, status, rate = list(fill.labels), np.asarray(fill.status), float(fill.rate)
+        template = fill.template
+    else:
+        labels = list(labelling.labels)
+        status = np.where(labelling.assignment >= 0, MEASURED, MISSING).astype(np.uint8)
+        rate, template = float(labelling.capture.rate), labelling.template.name
+    F, N = status.shape
+    if labelling is not None and (list(labelling.labels) != labels or labelling.assignment.shape != (F, N)):
+        raise FacemeshError(
+            f"the labelling ({labelling.template.name}, {labelling.assignment.shape[0]} frames) and the fill "
+            f"({template}, {F} frames) are not of the same take and template")
+    measured = status == MEASURED
+    gaps, longest = _gap_stats(measured)
+    counts = {name: (status == code).sum(0) for name, code in
+              (("measured", MEASURED), ("interpolated", INTERPOLATED), ("predicted", PREDICTED),
+               ("unfilled", MISSING))}
+    model_rms = np.full(N, np.nan) if fill is None else np.asarray(fill.model_rms, float)
+    reg_conf = 1.0
+    registration = None
+    if labelling is not None:
+        registration = {"rms_mm": _mm(labelling.registration.rms),
+                        "confidence": round(float(labelling.registration.confidence), 3)}
+        reg_conf = float(np.clip(labelling.registration.confidence, 0, 1))
+    trust_pred = np.where(np.isfinite(model_rms), np.exp(-(np.nan_to_num(model_rms) / PREDICTED_SCALE) ** 2), 0.0)
+    out = {}
+    for k, label in enumerate(labels):
+        resid = float(labelling.stats.residual[k]) if labelling is not None else np.nan
+        usable = (counts["measured"][k] + counts["interpolated"][k] + counts["predicted"][k] * trust_pred[k]) / max(F, 1)
+        agree = np.exp(-(resid / RESIDUAL_SCALE) ** 2) if np.isfinite(resid) else 1.0
+        out[label] = {
+            "seen_pct": round(100.0 * counts["measured"][k] / max(F, 1), 2),
+            "gaps": int(gaps[k]),
+            "longest_gap": int(longest[k]),
+            "longest_gap_s": round(float(longest[k]) / rate, 3),
+            "interpolated": int(counts["interpolated"][k]),
+            "predicted": int(counts["predicted"][k]),
+            "unfilled": int(counts["unfilled"][k]),
+            "reidentified": None if labelling is None else int(labelling.stats.reidentified[k]),
+            "swaps_repaired": None if labelling is None else int(labelling.stats.swaps_repaired[k]),
+            "residual_mm": _mm(resid),
+            "model_rms_mm": _mm(model_rms[k]),
+            "confidence": round(float(reg_conf * usable * agree), 3),
+        }
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "template": template,
+        "frames": int(F),
+        "rate": rate,
+        "registration": registration,
+        "max_gap_s": None if fill is None else fill.max_gap,
+        "codes": {str(c): n for c, n in STATUS_CODES.items()},
+        "labels": out,
+    }
+
+
+def quality_path(path) -> Path:
+    """The quality report beside an output: ``take.csv`` -> ``take.quality.json``."""
+    p = Path(path)
+    return p.with_name(p.stem + ".quality.json")
+
+
+def write_quality(report: dict, output) -> Path:
+    """Write ``report`` as JSON beside ``output`` (:func:`quality_path`), atomically.
+
+    Returns
+    -------
+    pathlib.Path
+        The path written.
+
+    Raises
+    ------
+    FacemeshError
+        ``cannot write: <reason>`` when the file cannot be written.
+    """
+    path = quality_path(output)
+    _commit(_write_temp(path, json.dumps(report, indent=1) + "\n"), path)
+    return path
+
+
+def format_quality(report: dict) -> str:
+    """The report as a text table, one row per label."""
+    head = (f"{'label':<12} {'seen %':>7} {'gaps':>5} {'longest':>8} {'interp':>7} {'pred':>6} "
+            f"{'unfilled':>8} {'re-id':>6} {'swaps':>6} {'resid mm':>9} {'model mm':>9} {'conf':>5}")
+
+    def cell(v, fmt):
+        width = int(fmt.lstrip(">").split(".")[0])
+        return "-".rjust(width) if v is None else format(v, fmt)
+
+    rows = [head]
+    for name, d in report["labels"].items():
+        rows.append(
+            f"{name:<12} {d['seen_pct']:>7.2f} {d['gaps']:>5} {d['longest_gap']:>8} {d['interpolated']:>7} "
+            f"{d['predicted']:>6} {d['unfilled']:>8} {cell(d['reidentified'], '>6')} "
+            f"{cell(d['swaps_repaired'], '>6')} {cell(d['residual_mm'], '>9.2f')} "
+            f"{cell(d['model_rms_mm'], '>9.2f')} {d['confidence']:>5.2f}")
+    return "\n".join(rows)
