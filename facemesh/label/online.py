@@ -27,7 +27,7 @@ import numpy as np
 from facemesh._validation import as_points
 from facemesh.capture import Capture
 from facemesh.errors import LabellingError, RegistrationError
-from facemesh.register import assign, register, similarity_fit_batch
+from facemesh.register import assign, register
 from facemesh.template import load_template
 
 __all__ = ["FrameLabels", "OnlineLabeller", "label_forward"]
@@ -163,10 +163,11 @@ class OnlineLabeller:
         if tracked.any():
             ti = np.flatnonzero(tracked)
             a[ti] = assign(self._last[ti] + vel[ti], P, gate=self.link_gate)
-        self._fit_pose(P, a)
         missing = np.flatnonzero(a < 0)
         if len(missing):
-            free = np.setdiff1d(np.arange(len(P)), a[a >= 0])
+            taken = np.zeros(len(P), bool)
+            taken[a[a >= 0]] = True
+            free = np.flatnonzero(~taken)
             if len(free):
                 w = np.exp(-self._gap[missing] / self.rate)[:, None]
                 head = np.where(np.isnan(self._head[missing]), self._reference[missing],
@@ -177,12 +178,19 @@ class OnlineLabeller:
         return a
 
     def _fit_pose(self, P: np.ndarray, a: np.ndarray) -> None:
-        ok = a >= 0
-        w = np.where(ok, self._weights, 0.0)
-        if (w > 0).sum() >= 3:
-            target = np.where(ok[:, None], P[np.maximum(a, 0)], np.nan)
-            R, t, _ = similarity_fit_batch(self._reference[None], target[None], w[None], scale=False)
-            self._R, self._t = R[0], t[0]
+        """Head pose from the matched near-rigid markers (weighted Kabsch)."""
+        ok = (a >= 0) & (self._weights > 0)
+        if ok.sum() < 3:
+            return
+        w = self._weights[ok][:, None]
+        src, dst = self._reference[ok], P[a[ok]]
+        W = w.sum()
+        ms, md = (w * src).sum(0) / W, (w * dst).sum(0) / W
+        U, _, Vt = np.linalg.svd(((dst - md) * w).T @ (src - ms))
+        D = np.ones(3)
+        D[2] = np.sign(np.linalg.det(U @ Vt)) or 1.0
+        self._R = (U * D) @ Vt
+        self._t = md - self._R @ ms
 
     def _update(self, P: np.ndarray, a: np.ndarray) -> None:
         ok = a >= 0
@@ -198,7 +206,10 @@ class OnlineLabeller:
         out = np.where(a >= 0, valid[np.maximum(a, 0)], -1) if len(valid) else np.full_like(a, -1)
         positions = np.full((self.template.n_labels, 3), np.nan)
         positions[out >= 0] = pts[out[out >= 0]]
-        ghosts = np.setdiff1d(valid, out[out >= 0])
+        keep = np.zeros(len(pts), bool)
+        keep[valid] = True
+        keep[out[out >= 0]] = False
+        ghosts = np.flatnonzero(keep)
         return FrameLabels(frame, tm, out, positions, ghosts, self.registered)
 
 
