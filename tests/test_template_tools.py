@@ -1,0 +1,674 @@
+"""Creating, checking, drawing and exporting templates (facemesh template ...)."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from conftest import DATA, SCORER, load_truth, shared_takes
+from facemesh import io
+from facemesh.capture import Capture
+from facemesh.cli import main
+from facemesh.errors import FacemeshError, TemplateError
+from facemesh.label import label_capture
+from facemesh.synthetic import synthesize
+from facemesh.template import load_template, save_template
+from facemesh.template_tools import (
+    build_template,
+    check_template,
+    create_template,
+    export_template,
+    face_axes,
+    name_by_layout,
+    name_like,
+    neutral_frame,
+    read_label_list,
+    read_layout,
+    rigid_by_name,
+    side_of,
+    suggest_mouth,
+    symmetry_pairs,
+)
+from facemesh.view_template import PickSession
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+HAS_PYVISTA = importlib.util.find_spec("pyvista") is not None
+MIRROR_X = np.diag([-1.0, 1.0, 1.0])
+
+
+def _layout(n):
+    return read_layout(EXAMPLES / f"layout{n}.csv")
+
+
+def _partner(labels):
+    out = {lab: lab for lab in labels}
+    for r, l in symmetry_pairs(labels):
+        out[r], out[l] = l, r
+    return out
+
+
+def _by_point(naming):
+    """{point index: label} of a naming."""
+    return {int(j): lab for lab, j in zip(naming.labels, naming.index) if j >= 0}
+
+
+def _f1(assignment, truth):
+    obs = truth >= 0
+    ok = int(((assignment == truth) & obs).sum())
+    wrong = int(((assignment >= 0) & (assignment != truth)).sum())
+    p, r = ok / max(ok + wrong, 1), ok / max(int(obs.sum()), 1)
+    return 2 * p * r / max(p + r, 1e-12)
+
+
+def _with_cap_marker(syn):
+    """The synthetic capture plus a marker on a cap, 11 cm above the brows, always seen."""
+    brows = [syn.template.index(x) for x in ("RBrowIn", "LBrowIn")]
+    cap = syn.positions[:, brows].mean(1) + np.array([0.0, 0.11, 0.03])
+    pts = np.concatenate([syn.capture.points, cap[:, None]], axis=1)
+    c = syn.capture
+    return Capture(pts, c.rate, names=c.names + ["Unlabeled:9999"], metadata=c.metadata)
+
+
+@pytest.fixture(scope="module", params=["face14", "face19"])
+def syn(request):
+    return synthesize(request.param, frames=900, seed=11, far_ghosts=2, occlusion=0.0)
+
+
+# --------------------------------------------------------------------------
+# names: sides, pairs, weights, mouth
+# --------------------------------------------------------------------------
+def test_sides_from_names():
+    assert [side_of(x) for x in ("RBrowOut", "LEye", "CLipUp", "Nose", "Lip", "Right_Cheek", "Brow_L")] == [
+        1, -1, 0, 0, 0, 1, -1,
+    ]
+    assert symmetry_pairs(["Brow_R", "Brow_L", "Right_Eye", "Left_Eye", "Lip"]) == [
+        ("Brow_R", "Brow_L"), ("Right_Eye", "Left_Eye"),
+    ]
+
+
+@pytest.mark.parametrize("name", ["face14", "face19"])
+def test_inferred_pairs_weights_and_mouth_match_the_stock_templates(name):
+    tpl = load_template(name)
+    assert symmetry_pairs(tpl.labels) == [tuple(p) for p in tpl.symmetry]
+    assert rigid_by_name(tpl.labels) == tpl.rigid
+    assert suggest_mouth(tpl.labels, tpl.neutral) == tpl.holes[0]
+
+
+def test_no_mouth_from_one_lip():
+    tpl = load_template("face19")
+    keep = [k for k, lab in enumerate(tpl.labels) if "LipLow" not in lab]
+    assert suggest_mouth([tpl.labels[k] for k in keep], tpl.neutral[keep]) is None
+
+
+@pytest.mark.parametrize("name", ["face14", "face19"])
+def test_face_axes_follow_any_rotation_and_are_proper(name):
+    tpl = load_template(name)
+    assert np.allclose(face_axes(tpl.neutral, tpl.labels), np.eye(3), atol=0.08)
+    for seed in range(10):
+        R = Rotation.random(random_state=seed).as_matrix()
+        A = face_axes(tpl.neutral @ R.T + 0.3, tpl.labels)
+        assert np.allclose(A @ R, np.eye(3), atol=0.08)
+        M = face_axes(tpl.neutral @ MIRROR_X @ R.T, tpl.labels)
+        assert np.isclose(np.linalg.det(M), 1.0)
+
+
+# --------------------------------------------------------------------------
+# layout files and label lists
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("n", [14, 19])
+def test_example_layouts_read_and_name_the_stock_templates(n):
+    lay = _layout(n)
+    tpl = load_template(f"face{n}")
+    assert sorted(lay.labels) == sorted(tpl.labels)
+    naming = name_by_layout(lay, tpl.neutral)
+    assert naming.labels == lay.labels
+    assert [tpl.labels[i] for i in naming.index] == lay.labels
+
+
+def test_layout_errors(tmp_path):
+    p = tmp_path / "l.csv"
+    cases = {
+        "label,x,y\nA,1,2\nB,2,3\nA,3,4\n": "duplicate label 'A'",
+        "A,1,2\nB,x,3\nC,3,4\n": "x and y must be numbers",
+        "A,1,2\nB,2\n": "expected label,x,y",
+        "A,1,2\nB,2,3\n": "at least 3 labels",
+        # the subject's right drawn on the drawing's right: a mirrored layout
+        "RBrow,300,100\nLBrow,100,100\nCLipUp,200,300\n": "the layout is mirrored",
+        # brows below the lips: y grows upward, an upside-down (mirrored) layout
+        "RBrow,100,300\nLBrow,300,300\nCLipUp,200,100\n": "the layout is upside down",
+    }
+    for text, message in cases.items():
+        p.write_text(text)
+        with pytest.raises(TemplateError, match=message):
+            read_layout(p)
+    p.write_text("# a comment\n\nlabel,x,y\nRBrow,100,100\nLBrow,300,100\nCLipUp,200,300\n")
+    assert read_layout(p).labels == ["RBrow", "LBrow", "CLipUp"]
+    with pytest.raises(TemplateError, match="no such layout"):
+        read_layout(tmp_path / "missing.csv")
+
+
+def test_label_list(tmp_path):
+    p = tmp_path / "names.txt"
+    p.write_text("# face\nRBrow\n\nLBrow  # left\nNose\n")
+    assert read_label_list(p) == ["RBrow", "LBrow", "Nose"]
+    p.write_text("A\nB\nA\n")
+    with pytest.raises(TemplateError, match="duplicate label 'A'"):
+        read_label_list(p)
+
+
+# --------------------------------------------------------------------------
+# naming never mirrors
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["face14", "face19"])
+def test_layout_and_like_naming_follow_rotations_and_mirror_with_the_capture(name):
+    """A mirrored capture gets the mirror names (its right is the original's
+    left); a rotated one the same names, from any orientation."""
+    n = int(name[4:])
+    syn = synthesize(name, frames=10, seed=5, expressions=())
+    P = syn.capture.points[0][syn.capture.seen[0]]
+    lay = _layout(n)
+    truth = _by_point(name_like(name, P))
+    assert len(truth) == n and _by_point(name_by_layout(lay, P)) == truth
+    swap = _partner(lay.labels)
+    rng = np.random.default_rng(0)
+    for seed in range(6):
+        R = Rotation.random(random_state=seed).as_matrix()
+        for M, want in ((np.eye(3), truth), (MIRROR_X, {j: swap[l] for j, l in truth.items()}),
+                        (np.diag([1.0, 1.0, -1.0]), {j: swap[l] for j, l in truth.items()})):
+            Q = (P @ M.T) @ R.T + rng.normal(0, 1, 3)
+            assert _by_point(name_by_layout(lay, Q)) == want, (seed, np.diag(M))
+            assert _by_point(name_like(name, Q)) == want, (seed, np.diag(M))
+
+
+def test_layout_naming_leaves_extra_points_out():
+    tpl = load_template("face19")
+    extra = np.array([[0.0, 0.15, 0.02], [0.3, -0.2, 0.5], [0.02, 0.08, -0.01]])
+    P = np.concatenate([extra[:2], tpl.neutral, extra[2:]])
+    naming = name_by_layout(_layout(19), P)
+    assert sorted(naming.index) == list(range(2, 21))
+
+
+# --------------------------------------------------------------------------
+# the neutral frame
+# --------------------------------------------------------------------------
+def test_automatic_neutral_frame_is_a_rest_frame(syn):
+    nf = neutral_frame(syn.capture, n_markers=syn.template.n_labels)
+    assert nf.how == "automatic"
+    row = int(np.flatnonzero(syn.capture.frames == nf.frame)[0])
+    # every marker seen, and as close to the subject's neutral face as the take's quietest frames
+    assert (syn.truth[row] >= 0).all()
+    local = syn.positions[row]
+    from facemesh.register import similarity_fit
+
+    T = similarity_fit(syn.neutral, local, scale=False)
+    d = np.linalg.norm(T.apply(syn.neutral) - local, axis=1)
+    assert np.sqrt((d**2).mean()) < 0.0015
+
+
+def test_given_and_averaged_neutral_frames(syn):
+    cap = syn.capture
+    nf = neutral_frame(cap, frame=int(cap.frames[40]))
+    assert nf.how == "given" and nf.frame == int(cap.frames[40])
+    assert len(nf.points) == cap.seen[40].sum()
+    avg = neutral_frame(cap, window=(10, 40), n_markers=syn.template.n_labels)
+    assert avg.how == "averaged" and avg.frames_used == 30 and avg.window == (10, 40)
+    assert len(avg.points) >= syn.template.n_labels
+    assert avg.spread > 0
+    with pytest.raises(FacemeshError, match="no frame 100000"):
+        neutral_frame(cap, frame=100000)
+    with pytest.raises(FacemeshError, match="not both"):
+        neutral_frame(cap, frame=1, window=(1, 5))
+    with pytest.raises(FacemeshError, match="no frames in"):
+        neutral_frame(cap, window=(5000, 5010))
+
+
+def test_averaging_lowers_noise():
+    syn = synthesize("face19", frames=300, seed=4, expressions=(), head_motion=1.0, noise=0.0005)
+    one = neutral_frame(syn.capture, frame=150)
+    avg = neutral_frame(syn.capture, window=(100, 200))
+    truth = syn.neutral - syn.neutral.mean(0)
+    from facemesh.register import similarity_fit
+
+    def err(points):
+        names = _by_point(name_like("face19", points))
+        order = [syn.template.labels.index(names[j]) for j in sorted(names)]
+        P = points[sorted(names)]
+        T = similarity_fit(P, truth[order], scale=False)
+        return np.sqrt(((T.apply(P) - truth[order]) ** 2).sum(1).mean())
+
+    assert err(avg.points) < 0.5 * err(one.points)
+
+
+# --------------------------------------------------------------------------
+# create
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("how", ["like", "layout"])
+def test_create_from_a_synthetic_take_labels_it_perfectly(syn, how):
+    n = syn.template.n_labels
+    cap = _with_cap_marker(syn)
+    kw = {"like": syn.template.name} if how == "like" else {"layout": _layout(n)}
+    created = create_template(cap, name="subject", **kw)
+    tpl = created.template
+    assert sorted(tpl.labels) == sorted(syn.template.labels)
+    assert created.report.ok
+    # the cap marker (and any ghost seen in the frame) is left out, and said so
+    assert len(created.extras) >= 1
+    assert any("left out" in note for note in created.notes)
+    assert np.allclose(created.extras[-1], cap.points[cap.frames == created.neutral.frame, -1][0])
+    # the neutral shape is the subject's, in template axes
+    axes = face_axes(tpl.neutral, tpl.labels)
+    assert np.allclose(axes, np.eye(3), atol=0.1)
+    order = [syn.template.labels.index(x) for x in tpl.labels]
+    subject = syn.neutral[order] - syn.neutral[order].mean(0)
+    assert np.sqrt(((tpl.neutral - subject) ** 2).sum(1).mean()) < 0.003
+    if how == "like":
+        assert tpl.rigid == syn.template.rigid
+    res = label_capture(syn.capture, tpl)
+    truth = syn.truth[:, [syn.template.index(x) for x in tpl.labels]]
+    assert _f1(res.assignment, truth) == 1.0
+
+
+def test_create_from_a_labelled_capture(syn):
+    res = label_capture(syn.capture, syn.template)
+    labelled = res.to_capture(set_name="subject")
+    created = create_template(labelled, name="from-labels")
+    assert created.template.labels == syn.template.labels
+    assert created.naming.method == "labelled capture"
+    assert created.report.ok
+    row = int(np.flatnonzero(labelled.frames == created.neutral.frame)[0])
+    ghosts = [m for m, lab in enumerate(labelled.labels) if lab is None and labelled.seen[row, m]]
+    assert len(created.extras) == len(ghosts)
+    with pytest.raises(TemplateError, match="no labelled markers"):
+        create_template(syn.capture)
+
+
+def test_create_options_holes_pairs_and_errors(syn):
+    tpl0 = syn.template
+    created = create_template(syn.capture, like=tpl0.name, mouth=False, frame=int(syn.capture.frames[5]))
+    assert created.template.holes == []
+    assert any("bound no hole" in w for w in created.report.warnings)
+    pair = [tpl0.labels[0], "L" + tpl0.labels[0][1:]]
+    created = create_template(syn.capture, like=tpl0.name, symmetry=[pair], frame=int(syn.capture.frames[5]))
+    assert created.template.symmetry == [tuple(pair)]
+    with pytest.raises(FacemeshError, match="one way"):
+        create_template(syn.capture, like=tpl0.name, layout=_layout(tpl0.n_labels))
+    with pytest.raises(TemplateError, match="hole names unknown label 'Nope'"):
+        create_template(syn.capture, like=tpl0.name, holes=[["Nope", "A", "B"]], frame=int(syn.capture.frames[5]))
+
+
+def test_build_template_refuses_a_reflection():
+    tpl = load_template("face19")
+    with pytest.raises(TemplateError, match="proper rotation"):
+        build_template(tpl.labels, tpl.neutral, name="x", axes=MIRROR_X)
+
+
+# --------------------------------------------------------------------------
+# the interactive path, with simulated picks through the same callbacks
+# --------------------------------------------------------------------------
+def test_pick_session_picks_skips_and_undoes():
+    tpl = load_template("face14")
+    s = PickSession(tpl.neutral, tpl.labels)
+    assert s.current == "RBrowOut" and "1 of 14" in s.prompt()
+    assert s.pick(0) and s.current == "RBrowIn"
+    assert not s.pick(0) and "already" not in s.message and "RBrowOut" in s.message
+    assert s.pick_near(tpl.neutral[5] + 0.001)  # a click near LCheekUp's point, for RBrowIn
+    assert s.undo() and s.current == "RBrowIn"
+    assert s.skip() and s.current == "LBrowIn"
+    assert s.undo() and s.pick(1)
+    assert not s.pick_near(tpl.neutral[2] + 0.05)  # nowhere near a point
+    for k in range(2, 14):
+        assert s.pick(k)
+    assert s.done and s.current is None and not s.pick(3) and not s.skip()
+    assert list(s.assignment) == list(range(14))
+    while s.undo():
+        pass
+    assert (s.assignment == -1).all()
+
+
+def test_create_with_picks(syn):
+    """The picker's callbacks, driven by a script, name the points."""
+    labels = list(syn.template.labels)
+    frame = int(syn.capture.frames[3])
+    truth = syn.truth[3]
+    seen_cols = np.flatnonzero(syn.capture.seen[3])
+
+    def pick(points, names):
+        s = PickSession(points, names)
+        for lab in names:
+            if lab == names[-1]:
+                s.skip()
+                continue
+            col = truth[syn.template.index(lab)]
+            s.pick_near(points[int(np.flatnonzero(seen_cols == col)[0])])
+        return s.assignment
+
+    created = create_template(syn.capture, pick=pick, labels=labels, frame=frame)
+    assert created.template.labels == labels[:-1]
+    assert any("skipped 1 label" in note for note in created.notes)
+    assert created.report.ok
+
+
+@pytest.mark.skipif(not HAS_PYVISTA, reason="pyvista is not installed")
+def test_picker_window_callbacks_offscreen():
+    from facemesh.view_template import PickerWindow
+
+    tpl = load_template("face19")
+    try:
+        w = PickerWindow(tpl.neutral, tpl.labels, off_screen=True)
+    except (RuntimeError, OSError) as exc:  # pragma: no cover - no OpenGL at all
+        pytest.skip(f"cannot render offscreen: {exc}")
+    for k in range(3):
+        w.on_pick(tpl.neutral[k])
+    w.on_skip()
+    w.on_undo()
+    w.on_pick(None)  # a click on nothing
+    assert list(w.session.assignment[:4]) == [0, 1, 2, -1]
+    assert w.session.current == "LBrowOut"
+    x, y = w.display_position(0)
+    assert 0 <= x < w.plotter.window_size[0] and 0 <= y < w.plotter.window_size[1]
+    w.plotter.close()
+
+
+@pytest.mark.skipif(not HAS_PYVISTA or not os.environ.get("DISPLAY"), reason="needs pyvista and a display")
+def test_picker_window_clicks_under_a_display(tmp_path):
+    """A real window (e.g. under ``xvfb-run``), clicked through VTK's own
+    mouse and key events.  Set ``FACEMESH_PICKER_SCREENSHOT`` to keep the
+    mid-way screenshot."""
+    from facemesh.view_template import PickerWindow
+
+    if DATA.is_dir():
+        cap = io.read_capture(DATA / "alzar_cejas2.csv")
+        image = DATA / "layouts" / "layout19.png"
+        labels = _layout(19).labels
+        nf = neutral_frame(cap, n_markers=19)
+        row = int(np.flatnonzero(cap.frames == nf.frame)[0])
+        cols = list(np.flatnonzero(cap.seen[row]))
+        truth = [cols.index(c) for c in load_truth("alzar_cejas2", labels)[row]]
+        points = nf.points
+    else:
+        tpl = load_template("face19")
+        image, labels, points, truth = None, tpl.labels, tpl.neutral, list(range(19))
+    w = PickerWindow(points, labels, image=image)
+    pl = w.plotter
+    pl.show(interactive_update=True, auto_close=False)
+
+    def click(k):
+        pl.iren._mouse_left_button_click(*w.display_position(k))
+        pl.update()
+
+    def key(sym):
+        pl.iren.interactor.SetKeySym(sym)
+        pl.iren.interactor.KeyPressEvent()
+        pl.update()
+
+    click(truth[0])
+    click(truth[5])  # a wrong point ...
+    key("u")  # ... taken back
+    for k in range(1, 12):
+        click(truth[k])
+    key("n")  # skip, then take the skip back
+    key("u")
+    click(truth[12])
+    shot = Path(os.environ.get("FACEMESH_PICKER_SCREENSHOT") or tmp_path / "picker.png")
+    pl.screenshot(str(shot))
+    for k in range(13, len(labels)):
+        click(truth[k])
+    assert w.session.done
+    assert list(w.session.assignment) == list(truth)
+    pl.close()
+    assert shot.stat().st_size > 10000
+
+
+def test_interactive_cli_wiring(monkeypatch, tmp_path, syn):
+    import facemesh.view_template as vt
+
+    raw = io.write_motive_csv(tmp_path / "neutral.csv", syn.capture)
+    names = tmp_path / "names.txt"
+    names.write_text("\n".join(syn.template.labels) + "\n")
+    frame = 3
+    truth = syn.truth[frame]
+    cols = list(np.flatnonzero(syn.capture.seen[frame]))
+    calls = {}
+
+    def fake(points, labels, *, image=None, screenshot=None):
+        calls.update(image=image, screenshot=screenshot, n=len(points))
+        return np.array([cols.index(truth[syn.template.index(lab)]) for lab in labels])
+
+    monkeypatch.setattr(vt, "pick_points", fake)
+    out = tmp_path / "picked.json"
+    assert main(["template", "create", str(raw), "--interactive", "--labels", str(names), "--frame", str(frame),
+                 "--image", "drawing.png", "-o", str(out), "-q"]) == 0
+    assert calls["image"] == "drawing.png" and load_template(out).labels == syn.template.labels
+    assert main(["template", "create", str(raw), "--interactive", "-o", str(out)]) == 2
+
+
+# --------------------------------------------------------------------------
+# check
+# --------------------------------------------------------------------------
+def _broken(tmp_path, name, edit):
+    d = load_template("face19").to_dict()
+    edit(d)
+    p = tmp_path / f"{name}.json"
+    p.write_text(json.dumps(d))
+    return p
+
+
+def _swap_sides(d):
+    """Mirror the template: every R label renamed L and back (the geometry,
+    the triangles and the winding are untouched)."""
+    swap = _partner(d["labels"])
+    d["labels"] = [swap[x] for x in d["labels"]]
+    d["holes"] = [[swap[x] for x in h] for h in d["holes"]]
+    d["rigid"] = {swap[k]: v for k, v in d["rigid"].items()}
+    d["symmetry"] = [[r, l] for l, r in d["symmetry"]]
+
+
+def _reflect_x(d):
+    """Mirror the geometry: x negated, triangles rewound so they still face out."""
+    d["neutral"] = [[-x, y, z] for x, y, z in d["neutral"]]
+    d["triangles"] = [[a, c, b] for a, b, c in d["triangles"]]
+
+
+def _duplicate(d):
+    d["labels"][d["labels"].index("Chin")] = "Nose"
+
+
+def _across_mouth(d):
+    L = d["labels"]
+    d["triangles"].append([L.index("LLipUp"), L.index("CLipUp"), L.index("CLipLow")])
+
+
+def _non_manifold(d):
+    L = d["labels"]
+    d["triangles"].append([L.index("CBrow"), L.index("Nose"), L.index("LEye")])
+
+
+MIRRORED = ("template is mirrored: 14 of its 14 R and L labels are on the other side (seen from the front, "
+            "brows up, the subject's right is on the viewer's left)")
+BROKEN = {
+    "swapped-names": (_swap_sides, MIRRORED),
+    "reflected": (_reflect_x, MIRRORED),
+    "duplicate": (_duplicate, "duplicate label 'Nose' (entries 17 and 18)"),
+    "across-mouth": (_across_mouth, "triangle LLipUp\u2013CLipUp\u2013CLipLow lies across hole 0"),
+    "non-manifold": (_non_manifold, "edge CBrow\u2013Nose is shared by 3 triangles"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BROKEN))
+def test_check_rejects_a_broken_template_with_the_right_line(case, tmp_path, capsys):
+    edit, message = BROKEN[case]
+    p = _broken(tmp_path, case, edit)
+    assert message in check_template(p).problems
+    assert main(["template", "check", str(p)]) == 2
+    lines = capsys.readouterr().out.splitlines()
+    assert f"{p}: {message}" in lines
+    assert not any(line.endswith(": ok") for line in lines)
+
+
+def test_check_schema_problems(tmp_path):
+    cases = {
+        "version": (lambda d: d.update(version=7), "version 7 is newer than this facemesh reads (up to 1)"),
+        "format": (lambda d: d.update(format="other"), "format must be 'facemesh-template'; got 'other'"),
+        "missing": (lambda d: d.pop("labels"), "missing key 'labels'"),
+        "neutral": (lambda d: d["neutral"].pop(), "neutral must have one position per label (19); got 18"),
+        "rigid": (lambda d: d.update(rigid={"Nose": -1}), "rigid weight of 'Nose' must be a number >= 0; got -1"),
+        "pair": (lambda d: d.update(symmetry=[["LEye", "REye"]]), "symmetry pair [LEye, REye] must be [right, left]"),
+    }
+    for name, (edit, message) in cases.items():
+        assert message in check_template(_broken(tmp_path, name, edit)).problems, name
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    assert check_template(bad).problems == [
+        "not valid JSON (line 1: Expecting property name enclosed in double quotes)"
+    ]
+    assert check_template(tmp_path / "none.json").problems == ["no such template file"]
+
+
+def test_check_accepts_the_stock_templates(capsys):
+    for name in ("face14", "face19"):
+        assert check_template(load_template(name)).ok
+    assert main(["template", "check", str(load_template("face19").source)]) == 0
+    assert capsys.readouterr().out.strip().endswith(": ok")
+
+
+# --------------------------------------------------------------------------
+# export and show
+# --------------------------------------------------------------------------
+@pytest.mark.parametrize("ext", ["ply", "obj", "glb"])
+def test_export_keeps_label_order_and_names(ext, tmp_path):
+    import trimesh
+
+    tpl = load_template("face19")
+    out = export_template(tpl, tmp_path / f"face19.{ext}")
+    assert not list(tmp_path.glob(".*tmp*"))
+    loaded = trimesh.load(out, process=False)
+    mesh = loaded if ext != "glb" else loaded.geometry["face19"]
+    assert np.allclose(mesh.vertices, tpl.neutral, atol=1e-6)
+    assert np.array_equal(mesh.faces, tpl.triangles)
+    if ext == "glb":
+        assert mesh.metadata["labels"] == tpl.labels
+        assert set(tpl.labels) <= set(loaded.graph.nodes)
+    else:
+        text = out.read_text()
+        for k, lab in enumerate(tpl.labels):
+            assert (f"comment label {k} {lab}" if ext == "ply" else f"# v{k + 1} {lab}") in text
+    with pytest.raises(FacemeshError, match="cannot export to '.stl'"):
+        export_template(tpl, tmp_path / "x.stl")
+
+
+def test_export_cli(tmp_path, capsys):
+    out = tmp_path / "f.obj"
+    assert main(["template", "export", "face14", "-o", str(out)]) == 0
+    assert out.exists() and "wrote" in capsys.readouterr().out
+    assert main(["template", "export", "face14", "-o", str(tmp_path / "f.fbx")]) == 2
+
+
+@pytest.mark.skipif(not HAS_PYVISTA, reason="pyvista is not installed")
+@pytest.mark.parametrize("name", ["face14", "face19"])
+def test_show_renders_offscreen_with_the_subjects_right_on_the_left(name, tmp_path):
+    from PIL import Image
+
+    out = tmp_path / f"{name}.png"
+    try:
+        assert main(["template", "show", name, "--screenshot", str(out), "-q"]) == 0
+    except (RuntimeError, OSError) as exc:  # pragma: no cover - no OpenGL at all
+        pytest.skip(f"cannot render offscreen: {exc}")
+    img = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    r, g, b = img[..., 0], img[..., 1], img[..., 2]
+    blue = (b > 150) & (r < 90) & (g < 130)  # R labels
+    red = (r > 150) & (g < 80) & (b < 80)  # L labels
+    x = np.arange(img.shape[1])[None, :].repeat(img.shape[0], 0)
+    mid = img.shape[1] / 2
+    assert blue.sum() > 200 and red.sum() > 200
+    assert np.median(x[blue]) < mid < np.median(x[red])
+
+
+# --------------------------------------------------------------------------
+# the CLI
+# --------------------------------------------------------------------------
+def test_create_cli_writes_a_valid_template_or_nothing(tmp_path, capsys, syn):
+    raw = io.write_motive_csv(tmp_path / "neutral.csv", _with_cap_marker(syn))
+    out = tmp_path / "subject.json"
+    assert main(["template", "create", str(raw), "--like", syn.template.name, "-o", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "neutral frame" in text and "left out" in text and f"wrote {out}" in text
+    assert load_template(out).name == "subject"
+    assert main(["template", "check", str(out), "-q"]) == 0
+    lay = EXAMPLES / f"layout{syn.template.n_labels}.csv"
+    out2 = tmp_path / "from-layout.json"
+    assert main(["template", "create", str(raw), "--layout", str(lay), "--frames", "20:80", "-o", str(out2),
+                 "--name", "L", "-q"]) == 0
+    assert capsys.readouterr().out == "" and load_template(out2).name == "L"
+    bad = tmp_path / "bad.json"
+    assert main(["template", "create", str(raw), "-o", str(bad)]) == 2
+    assert main(["template", "create", str(raw), "--like", "face19", "--frame", "99999", "-o", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("facemesh: error: ") for line in err)
+    assert not bad.exists() and not list(tmp_path.glob(".*tmp*"))
+
+
+# --------------------------------------------------------------------------
+# real takes: created templates label every other take of their layout
+# --------------------------------------------------------------------------
+def _layout_of(take):
+    return json.loads((DATA / "labels" / f"{take}.json").read_text())["layout"]
+
+
+@pytest.fixture(scope="module")
+def scorer():
+    if not SCORER.exists():
+        pytest.skip("../shared/bench/score.py is absent")
+    spec = importlib.util.spec_from_file_location("score", SCORER)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+SOURCES = {14: "alzar_cejas1", 19: "alzar_cejas2"}
+
+
+@pytest.mark.shared
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["like", "layout"])
+@pytest.mark.parametrize("n", [14, 19])
+def test_created_template_labels_every_other_take_perfectly(n, how, shared_data, scorer, tmp_path):
+    source = SOURCES[n]
+    cap = io.read_capture(shared_data / f"{source}.csv")
+    kw = {"like": f"face{n}"} if how == "like" else {"layout": _layout(n)}
+    created = create_template(cap, name=f"{source}-{how}", **kw)
+    tpl = created.template
+    assert created.report.ok, created.report.problems
+    # the neutral frame's names are the ground truth's
+    row = int(np.flatnonzero(cap.frames == created.neutral.frame)[0])
+    cols = np.flatnonzero(cap.seen[row])
+    assert list(cols[created.naming.index]) == list(load_truth(source, created.naming.labels)[row])
+    path = save_template(tpl, tmp_path / "subject.json")
+    assert main(["template", "check", str(path), "-q"]) == 0
+    others = [t for t in shared_takes(with_labels=True) if _layout_of(t) == n and t != source]
+    assert len(others) == {14: 6, 19: 7}[n]
+    for take in others:
+        raw = shared_data / f"{take}.csv"
+        res = label_capture(io.read_capture(raw), path)
+        out = io.write_motive_csv(tmp_path / f"{take}.csv", res.to_capture())
+        truth = json.loads((shared_data / "labels" / f"{take}.json").read_text())
+        score = scorer.score(str(raw), truth, str(out))
+        assert score["wrong"] == 0 and score["missed"] == 0 and score["f1"] == 1.0, (take, score)
+
+
+@pytest.mark.shared
+def test_real_capture_mirrored_gets_mirrored_names(shared_data):
+    cap = io.read_capture(shared_data / "sonreir2.csv")
+    P = neutral_frame(cap, n_markers=19).points
+    lay = _layout(19)
+    names = _by_point(name_by_layout(lay, P))
+    swap = _partner(lay.labels)
+    assert _by_point(name_by_layout(lay, P @ MIRROR_X)) == {j: swap[l] for j, l in names.items()}
+    assert _by_point(name_like("face19", P @ MIRROR_X)) == {j: swap[l] for j, l in names.items()}
+    mirrored = create_template(Capture(cap.points @ MIRROR_X, cap.rate), layout=lay)
+    assert mirrored.report.ok
