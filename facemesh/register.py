@@ -96,11 +96,12 @@ def similarity_fit_batch(source, target, weights=None, *, scale: bool = True):
     src = np.nan_to_num(source)
     dst = np.nan_to_num(target)
     W = np.maximum(w.sum(1), 1e-300)
-    mu_s = np.einsum("bn,bni->bi", w, src) / W[:, None]
-    mu_d = np.einsum("bn,bni->bi", w, dst) / W[:, None]
+    wc = w[:, :, None]
+    mu_s = (wc * src).sum(1) / W[:, None]
+    mu_d = (wc * dst).sum(1) / W[:, None]
     A = src - mu_s[:, None]
     Bm = dst - mu_d[:, None]
-    cov = np.einsum("bn,bni,bnj->bij", w, Bm, A) / W[:, None, None]
+    cov = np.swapaxes(Bm * wc, 1, 2) @ A / W[:, None, None]
     U, S, Vt = np.linalg.svd(cov)
     d = np.sign(np.linalg.det(U @ Vt))
     d[d == 0] = 1.0
@@ -108,11 +109,11 @@ def similarity_fit_batch(source, target, weights=None, *, scale: bool = True):
     D[:, 2] = d
     R = (U * D[:, None, :]) @ Vt
     if scale:
-        var = np.einsum("bn,bni,bni->b", w, A, A) / W
+        var = (w * (A * A).sum(-1)).sum(1) / W
         s = (S * D).sum(1) / np.maximum(var, 1e-300)
     else:
         s = np.ones(B)
-    t = mu_d - s[:, None] * np.einsum("bij,bj->bi", R, mu_s)
+    t = mu_d - s[:, None] * (R @ mu_s[:, :, None])[:, :, 0]
     return R, t, s
 
 
@@ -422,11 +423,13 @@ def register(
     order = np.argsort(coarse_cost)
 
     # -- refine the best distinct solutions ----------------------------------
+    # rotations more than 25 degrees apart: trace(Ri Rk^T) = 1 + 2 cos(angle)
+    min_trace = 1 + 2 * np.cos(np.radians(25))
     chosen = []
     for i in order:
         if not np.isfinite(coarse_cost[i]):
             break
-        if all(np.linalg.norm(Rotation.from_matrix(R[i] @ R[k].T).as_rotvec()) > np.radians(25) for k in chosen):
+        if not chosen or (np.einsum("ij,kij->k", R[i], R[chosen]) < min_trace).all():
             chosen.append(i)
         if len(chosen) >= max_refine:
             break

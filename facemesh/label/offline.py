@@ -60,6 +60,11 @@ class Tracklets:
         First frame and one past the last frame of each tracklet.
     offsets : (T + 1,) int
         Tracklet ``i`` is points ``offsets[i]:offsets[i + 1]``.
+    slot : (P,) int
+        Each point's index among its frame's seen points (see ``compact``).
+    compact : (F, K, 3) float
+        The frames' seen points first, NaN padding: ``compact[frame, slot]``
+        is ``position``.
     """
 
     frame: np.ndarray
@@ -69,6 +74,8 @@ class Tracklets:
     start: np.ndarray
     stop: np.ndarray
     offsets: np.ndarray
+    slot: np.ndarray = None
+    compact: np.ndarray = None
 
     @property
     def n(self) -> int:
@@ -152,7 +159,7 @@ def link_tracklets(points: np.ndarray, *, gate: float = 0.012, ratio: float = 2.
     sflat = flat[seen]
     r = root[sflat]
     frames = sflat // K
-    tr = _build(r, frames, col.reshape(-1)[sflat], Q.reshape(-1, 3)[sflat])
+    tr = _build(r, frames, col.reshape(-1)[sflat], Q.reshape(-1, 3)[sflat], sflat % max(K, 1), Q)
     if bridge > 0 and tr.n > 1:
         tr = _bridge(tr, max_gap=bridge, gate=gate, ratio=ratio, margin=margin)
     return tr
@@ -179,7 +186,7 @@ def _rival(group: np.ndarray, order_key: np.ndarray, d: np.ndarray) -> np.ndarra
     return out
 
 
-def _build(key, frames, column, position) -> Tracklets:
+def _build(key, frames, column, position, slot, compact) -> Tracklets:
     """Tracklets from a per-point tracklet key (any integers)."""
     order = np.lexsort((frames, key))
     key, frames = key[order], frames[order]
@@ -194,6 +201,8 @@ def _build(key, frames, column, position) -> Tracklets:
         start=frames[offsets[:-1]] if T else np.zeros(0, np.int64),
         stop=frames[offsets[1:] - 1] + 1 if T else np.zeros(0, np.int64),
         offsets=offsets,
+        slot=slot[order],
+        compact=compact,
     )
 
 
@@ -241,7 +250,7 @@ def _bridge(tr: Tracklets, *, max_gap: int, gate: float, ratio: float, margin: f
         if np.array_equal(new, root):
             break
         root = new
-    return _build(root[tr.tracklet], tr.frame, tr.column, tr.position)
+    return _build(root[tr.tracklet], tr.frame, tr.column, tr.position, tr.slot, tr.compact)
 
 
 def _split(tr: Tracklets, cut: np.ndarray) -> Tracklets:
@@ -254,6 +263,7 @@ def _split(tr: Tracklets, cut: np.ndarray) -> Tracklets:
     return Tracklets(
         frame=tr.frame, column=tr.column, position=tr.position, tracklet=tid,
         start=tr.frame[offsets[:-1]], stop=tr.frame[offsets[1:] - 1] + 1, offsets=offsets,
+        slot=tr.slot, compact=tr.compact,
     )
 
 
@@ -520,17 +530,19 @@ def _anchored(H: np.ndarray, P: np.ndarray, *, tau: float) -> np.ndarray:
     return out
 
 
-def _distances(tr: Tracklets, pred: np.ndarray, *, block: int = 65536) -> np.ndarray:
+def _distances(tr: Tracklets, pred: np.ndarray, *, block: int = 4096) -> np.ndarray:
     """(P, N) distance of every tracklet point from every label's prediction
-    in its frame; inf where there is no prediction.  Computed in blocks of
-    points, so the ``(P, N, 3)`` differences never exist at once."""
-    P, N = len(tr.frame), pred.shape[1]
-    out = np.empty((P, N))
-    for a in range(0, P, block):
-        b = min(a + block, P)
-        diff = tr.position[a:b, None, :] - pred[tr.frame[a:b]]
-        out[a:b] = np.sqrt(np.einsum("pnk,pnk->pn", diff, diff))
-    out[np.isnan(out)] = np.inf
+    in its frame; inf where there is no prediction.  Computed frame-wise on
+    the compact ``(F, K, 3)`` points (batched products, in blocks of frames),
+    then gathered per point."""
+    Q = tr.compact
+    F, K = Q.shape[:2]
+    N = pred.shape[1]
+    D = np.empty((F, K, N))
+    for a in range(0, F, block):
+        b = min(a + block, F)
+        D[a:b] = pairwise_sq(Q[a:b], pred[a:b])
+    out = np.sqrt(D[tr.frame, tr.slot])
     return out
 
 
@@ -611,7 +623,7 @@ def _stats(assign: np.ndarray, capture: Capture, resid: np.ndarray, *, min_run: 
 def _refine(tr: Tracklets, tlabel: np.ndarray, reference: np.ndarray, tpl: Template, *, rate: float,
             gate: float, max_iterations: int, step):
     """Rounds of head pose, shape model, scores and assignment on one window."""
-    F = int(tr.stop.max()) if tr.n else 0
+    F = len(tr.compact)
     N = tpl.n_labels
     weights = tpl.rigid_weights()
     d = np.zeros((len(tr.frame), N))
@@ -642,8 +654,16 @@ def _refine(tr: Tracklets, tlabel: np.ndarray, reference: np.ndarray, tpl: Templ
             sc, md = _scores(tr, d, gates)
         new = _greedy(tr, sc, md, gates, F, N)
         step()
-        if not edge.any() and np.array_equal(new, tlabel):
-            break
+        if not edge.any():
+            if np.array_equal(new, tlabel):
+                break
+            # only unlabelled tracklets gained labels, each well inside its gate:
+            # another round would see the same face, so stop here
+            added = (new != tlabel) & (tlabel < 0)
+            if (new[tlabel >= 0] == tlabel[tlabel >= 0]).all() and \
+                    (md[added, new[added]] < 0.5 * gates[new[added]]).all():
+                tlabel = new
+                break
         tlabel = new
     return tr, tlabel, d, reference, it
 
