@@ -25,7 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from facemesh._validation import as_points
 from facemesh.errors import FacemeshError, RegistrationError
-from facemesh.template import Template, load_template
+from facemesh.template import load_template
 
 __all__ = [
     "Similarity",

@@ -3,6 +3,7 @@ real shared captures when ``../shared`` is present (tests skip otherwise)."""
 
 from __future__ import annotations
 
+import importlib.util
 import json
 from pathlib import Path
 
@@ -48,3 +49,14 @@ def synthetic19():
 @pytest.fixture(scope="session")
 def synthetic14():
     return synthesize("face14", frames=1500, seed=2, occlusion=0.0, far_ghosts=1)
+
+
+@pytest.fixture(scope="session")
+def scorer():
+    """The official scorer, ``../shared/bench/score.py``, as a module."""
+    if not SCORER.exists():
+        pytest.skip("../shared/bench/score.py is absent")
+    spec = importlib.util.spec_from_file_location("score", SCORER)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import re
 
@@ -10,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import PchipInterpolator
 
-from conftest import DATA, SCORER, load_truth, shared_takes
+from conftest import DATA, load_truth, shared_takes
 from facemesh import io
 from facemesh.capture import Capture
 from facemesh.cli import main
@@ -426,16 +425,6 @@ def test_fill_command_errors_in_one_line(argv, match, labelled_file, clean19, tm
 
 
 # ------------------------------------------------------------------ real takes
-@pytest.fixture(scope="module")
-def scorer():
-    if not SCORER.exists():
-        pytest.skip("../shared/bench/score.py is absent")
-    spec = importlib.util.spec_from_file_location("score", SCORER)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def _layout_takes():
     """One complete take (every marker seen in every frame) per layout."""
     out = {}

@@ -3,14 +3,13 @@
 Skipped when ../shared is absent; CI has it.
 """
 
-import importlib.util
 import json
 
 import numpy as np
 import pytest
 
 import stress
-from conftest import DATA, SCORER, load_truth, shared_takes
+from conftest import load_truth, shared_takes
 from facemesh import io
 from facemesh.capture import Capture
 from facemesh.cli import main
@@ -19,16 +18,6 @@ from facemesh.template import load_template
 
 pytestmark = pytest.mark.shared
 LABELLED = shared_takes(with_labels=True)
-
-
-@pytest.fixture(scope="module")
-def scorer():
-    if not SCORER.exists():
-        pytest.skip("../shared/bench/score.py is absent")
-    spec = importlib.util.spec_from_file_location("score", SCORER)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_fifteen_takes_have_ground_truth(shared_data):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from conftest import DATA, SCORER, load_truth, shared_takes
+from conftest import DATA, load_truth, shared_takes
 from facemesh import io
 from facemesh.capture import Capture
 from facemesh.cli import main
@@ -618,16 +618,6 @@ def test_create_cli_writes_a_valid_template_or_nothing(tmp_path, capsys, syn):
 # --------------------------------------------------------------------------
 def _layout_of(take):
     return json.loads((DATA / "labels" / f"{take}.json").read_text())["layout"]
-
-
-@pytest.fixture(scope="module")
-def scorer():
-    if not SCORER.exists():
-        pytest.skip("../shared/bench/score.py is absent")
-    spec = importlib.util.spec_from_file_location("score", SCORER)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 SOURCES = {14: "alzar_cejas1", 19: "alzar_cejas2"}
