@@ -149,15 +149,21 @@ def pairwise_sq(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     Coordinates are centred first, so the expansion
     ``|a|^2 + |b|^2 - 2 a.b`` keeps its precision far from the origin.
     """
-    okA = ~np.isnan(A).any(-1)
-    okB = ~np.isnan(B).any(-1)
-    finite = A[okA]
-    c = finite.mean(0) if len(finite) else np.zeros(3)
-    A0 = np.where(okA[..., None], A - c, 0.0)
-    B0 = np.where(okB[..., None], B - c, 0.0)
-    d2 = (A0 * A0).sum(-1)[..., :, None] + (B0 * B0).sum(-1)[..., None, :] - 2 * A0 @ np.swapaxes(B0, -1, -2)
+    okA = ~np.isnan(A[..., 0] + A[..., 1] + A[..., 2])
+    okB = ~np.isnan(B[..., 0] + B[..., 1] + B[..., 2])
+    valid = np.flatnonzero(okA.reshape(-1))
+    c = A.reshape(-1, 3)[valid[len(valid) // 2]] if len(valid) else np.zeros(3)  # any point near the cloud
+    A0 = A - c
+    A0[~okA] = 0.0
+    B0 = B - c
+    B0[~okB] = 0.0
+    d2 = A0 @ np.swapaxes(B0, -1, -2)
+    d2 *= -2.0
+    d2 += np.einsum("...k,...k->...", A0, A0)[..., :, None]
+    d2 += np.einsum("...k,...k->...", B0, B0)[..., None, :]
     np.maximum(d2, 0.0, out=d2)
-    d2[~(okA[..., :, None] & okB[..., None, :])] = np.inf
+    d2[~np.broadcast_to(okA, d2.shape[:-1])] = np.inf
+    np.swapaxes(d2, -1, -2)[~np.broadcast_to(okB, d2.shape[:-2] + okB.shape[-1:])] = np.inf
     return d2
 
 
