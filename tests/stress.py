@@ -8,6 +8,8 @@ the package's synthetic generator's building blocks.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -40,7 +42,9 @@ def start_mid_expression(points, truth, rng, *, neutral_frames=200):
     f, n = np.nonzero(truth >= 0)
     X[f, n] = points[f, truth[f, n]]
     med = np.nanmedian(X, axis=0)
-    dev = np.nanmax(np.linalg.norm(X - med, axis=2), axis=1)
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames with no marker seen
+        dev = np.nanmax(np.linalg.norm(X - med, axis=2), axis=1)
     dev[~seen] = -1
     dev[-neutral_frames:] = -1
     f0 = int(np.argmax(dev))
