@@ -7,10 +7,10 @@ missing), the ghost points, the surface strain and the colour quantities with
 their fixed ranges.  It needs numpy only; pyvista comes in with
 :mod:`facemesh.view.scene`.
 
-Missing markers are completed by :func:`fill_missing`: with
-:func:`facemesh.fill.fill_gaps` when that module is present, and otherwise
-left missing, drawn (highlighted) where the head pose puts their rest
-position, with the triangles around them uncoloured.
+Missing markers are completed by :func:`fill_missing` with
+:func:`facemesh.fill.fill_gaps`; what is still missing (gaps longer than the
+fill allows) is drawn, highlighted, where the head pose puts its rest
+position, with the triangles around it uncoloured.
 """
 
 from __future__ import annotations
@@ -196,7 +196,7 @@ class Take:
 
 
 def fill_missing(points: np.ndarray, template: Template, *, rate: float, status=None):
-    """Complete missing markers with :func:`facemesh.fill.fill_gaps`, if present.
+    """Complete missing markers with :func:`facemesh.fill.fill_gaps`.
 
     Parameters
     ----------
@@ -221,13 +221,11 @@ def fill_missing(points: np.ndarray, template: Template, *, rate: float, status=
     st = np.where(seen, MEASURED, MISSING).astype(np.uint8) if status is None else np.array(status, np.uint8)
     if seen.all():
         return points, st, None
-    try:
-        from facemesh.fill import fill_gaps
-    except ModuleNotFoundError as exc:
-        if exc.name != "facemesh.fill":
-            raise
-        return points, st, None
-    result = fill_gaps(points, template, rate=rate)
+    from facemesh.fill import fill_gaps
+
+    # samples an earlier fill wrote (status sidecar) are not measurements
+    measured = None if status is None else st == MEASURED
+    result = fill_gaps(points, template, rate=rate, measured=measured)
     new = ~seen & ~np.isnan(result.points).any(2)
     if not new.any():
         return points, st, None
