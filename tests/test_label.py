@@ -105,3 +105,13 @@ def test_progress_is_reported_to_the_end(synthetic14):
     label_capture(synthetic14.capture, "face14", progress=lambda d, t: calls.append((d, t)))
     assert calls and calls[-1][0] == calls[-1][1]
     assert all(b[0] >= a[0] for a, b in zip(calls, calls[1:]))
+
+
+def test_a_window_after_the_face_was_hidden_registers_again():
+    syn = synthesize("face19", frames=600, seed=1, occlusion=0.05)
+    pts = syn.capture.points.copy()
+    truth = syn.truth.copy()
+    pts[180:290] = np.nan  # the whole face out of view across a window boundary
+    truth[180:290] = -1
+    res = label_capture(Capture(pts, 90.0), "face19", chunk_frames=100, overlap=0)
+    assert stress.f1_score(res.assignment, truth)["f1"] == 1.0

@@ -697,8 +697,10 @@ def label_capture(
         Rounds of pose, shape model and assignment.
     chunk_frames, overlap : int
         Long takes are labelled in windows of ``chunk_frames`` frames, each
-        starting ``overlap`` frames into the one before and taking its labels
-        from there, so memory stays bounded and time grows linearly.
+        starting ``overlap`` frames (at least 30) into the one before and
+        taking its labels from there, so memory stays bounded and time grows
+        linearly.  A window whose overlap carries too few labels (the face
+        hidden there) registers the template anew.
     progress : callable, optional
         Called as ``progress(done, total)``.
 
@@ -720,7 +722,8 @@ def label_capture(
     if F == 0 or not capture.seen.any():
         raise LabellingError("the capture has no seen points", path=where)
     checks.check_capture(capture, template)  # too few points, wrong units
-    chunk_frames = max(int(chunk_frames), 2 * int(overlap) + 1)
+    overlap = max(int(overlap), 30)  # windows must share frames to share labels
+    chunk_frames = max(int(chunk_frames), 2 * overlap + 1)
     bounds = list(range(0, F, chunk_frames)) + [F]
     total = (len(bounds) - 1) * (max_iterations + 1) + 1
     done = [0]
@@ -766,6 +769,19 @@ def label_capture(
             inside = tr.frame < a - w0
             tlabel = np.full(tr.n, -1, dtype=np.int64)
             np.maximum.at(tlabel, tr.tracklet[inside], col_label[tr.frame[inside], tr.column[inside]])
+            carried = np.unique(tlabel[tlabel >= 0])
+            if (tpl.rigid_weights()[carried] > 0).sum() < 3:
+                # the overlap carries too little (face hidden there): register anew
+                try:
+                    _, idx, wreg = _register_seed(tpl, tr, b - w0)
+                except RegistrationError:
+                    wreg = None
+                if wreg is not None:
+                    tlabel[:] = -1
+                    for k, j in enumerate(wreg.assignment):
+                        if j >= 0:
+                            tlabel[tr.tracklet[idx[j]]] = k
+                    reference = wreg.fitted.copy()
         step()
         tr, tlabel, d, reference, it = _refine(
             tr, tlabel, reference, tpl, rate=capture.rate, gate=gate, max_iterations=max_iterations,
