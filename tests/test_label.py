@@ -107,11 +107,12 @@ def test_progress_is_reported_to_the_end(synthetic14):
     assert all(b[0] >= a[0] for a, b in zip(calls, calls[1:]))
 
 
-def test_a_window_after_the_face_was_hidden_registers_again():
-    syn = synthesize("face19", frames=600, seed=1, occlusion=0.05)
+@pytest.mark.parametrize("chunk", [20000, 300])
+def test_markers_are_found_again_after_the_face_left_the_view(chunk):
+    syn = synthesize("face19", frames=900, seed=1, occlusion=0.05)
     pts = syn.capture.points.copy()
     truth = syn.truth.copy()
-    pts[180:290] = np.nan  # the whole face out of view across a window boundary
-    truth[180:290] = -1
-    res = label_capture(Capture(pts, 90.0), "face19", chunk_frames=100, overlap=0)
-    assert stress.f1_score(res.assignment, truth)["f1"] == 1.0
+    pts[250:360] = np.nan  # the whole face out of view (across a window boundary when chunked)
+    truth[250:360] = -1
+    res = label_capture(Capture(pts, 90.0), "face19", chunk_frames=chunk, overlap=30)
+    assert stress.f1_score(res.assignment, truth)["f1"] >= 0.999

@@ -475,6 +475,51 @@ def _register_seed(tpl: Template, tr: Tracklets, F: int, *, tries: int = 5):
     return best[1], best[2], best[3]
 
 
+def _reseed_frame(tr: Tracklets, tlabel: np.ndarray, N: int, tried: list, *, spacing: int = 30):
+    """A frame where most of the points carry no label although a face is
+    there: the one whose unlabelled points belong to the longest tracklets,
+    away from frames already tried.  ``None`` when there is none."""
+    F = len(tr.compact)
+    lab = tlabel[tr.tracklet]
+    n_pts = np.bincount(tr.frame, minlength=F)
+    n_lab = np.bincount(tr.frame[lab >= 0], minlength=F)
+    poor = (n_pts >= 4) & (n_lab < 0.5 * np.minimum(n_pts, N))
+    for f in tried:
+        poor[max(0, f - spacing) : f + spacing] = False
+    if not poor.any():
+        return None
+    score = np.zeros(F)
+    free = lab < 0
+    np.add.at(score, tr.frame[free], tr.length[tr.tracklet[free]])
+    score[~poor] = -1
+    return int(np.argmax(score))
+
+
+def _reseed(tr: Tracklets, tlabel: np.ndarray, tpl: Template, f: int) -> bool:
+    """Register the template at frame ``f`` and give its labels to unlabelled
+    tracklets there, where the label is free over the tracklet's frames.
+    Changes ``tlabel`` in place; returns whether anything was labelled."""
+    idx, pts = _frame_points(tr, f)
+    try:
+        reg = register(tpl, pts)
+    except RegistrationError:
+        return False
+    lab = tlabel[tr.tracklet]
+    busy = np.zeros((tpl.n_labels, len(tr.compact)), bool)
+    busy[lab[lab >= 0], tr.frame[lab >= 0]] = True
+    changed = False
+    for k, j in enumerate(reg.assignment):
+        if j < 0:
+            continue
+        t = tr.tracklet[idx[j]]
+        frames = tr.frame[tr.offsets[t] : tr.offsets[t + 1]]
+        if tlabel[t] < 0 and not busy[k, frames].any():
+            tlabel[t] = k
+            busy[k, frames] = True
+            changed = True
+    return changed
+
+
 def _labelled_positions(tr: Tracklets, tlabel: np.ndarray, F: int, N: int) -> np.ndarray:
     out = np.full((F, N, 3), np.nan)
     lab = tlabel[tr.tracklet]
@@ -787,6 +832,19 @@ def label_capture(
             tr, tlabel, reference, tpl, rate=capture.rate, gate=gate, max_iterations=max_iterations,
             step=step,
         )
+        tried = []
+        while len(tried) < 4:
+            # frames where most points went unlabelled (the face left the view
+            # and came back, say): register there and refine again
+            f = _reseed_frame(tr, tlabel, tpl.n_labels, tried)
+            if f is None:
+                break
+            tried.append(f)
+            if _reseed(tr, tlabel, tpl, f):
+                tr, tlabel, d, reference, _ = _refine(
+                    tr, tlabel, reference, tpl, rate=capture.rate, gate=gate,
+                    max_iterations=max_iterations, step=lambda: None,
+                )
         step(max_iterations - it)
         iterations = max(iterations, it)
         lab = tlabel[tr.tracklet]
