@@ -245,10 +245,7 @@ class Strain:
         FacemeshError
             When no frame has a complete triangle.
         """
-        m = self.magnitude
-        if not np.isfinite(m).any():
-            raise FacemeshError("no frame has a triangle with all three markers seen")
-        return int(np.nanargmax(m))
+        return self._extreme_frame(np.nanargmax)
 
     def rest_frame(self) -> int:
         """The frame of lowest strain :attr:`magnitude` (closest to the reference).
@@ -258,10 +255,13 @@ class Strain:
         FacemeshError
             When no frame has a complete triangle.
         """
+        return self._extreme_frame(np.nanargmin)
+
+    def _extreme_frame(self, pick) -> int:
         m = self.magnitude
         if not np.isfinite(m).any():
             raise FacemeshError("no frame has a triangle with all three markers seen")
-        return int(np.nanargmin(m))
+        return int(pick(m))
 
     def head_fixed(self) -> np.ndarray:
         """(F, N, 3) float: the vertices in head coordinates, ``reference + displacement``."""

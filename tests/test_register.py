@@ -72,8 +72,6 @@ def test_register_strong_expression_first_frame():
     np.testing.assert_array_equal(reg.assignment, syn.truth[0])
     tpl = load_template("face19")
     jaw = tpl.index("CLipLow")
-    moved = np.linalg.norm(syn.positions[0, jaw] - syn.positions[0, tpl.index("Nose")])
-    assert moved > 0  # the frame is really deformed: offsets carry the expression
     assert np.abs(reg.offsets[jaw]).max() > 0.005
 
 

@@ -475,6 +475,15 @@ def _register_seed(tpl: Template, tr: Tracklets, F: int, *, tries: int = 5):
     return best[1], best[2], best[3]
 
 
+def _seed_labels(tr: Tracklets, idx: np.ndarray, reg: Registration) -> np.ndarray:
+    """(T,) int labels of the tracklets through a registered frame, -1 elsewhere;
+    ``idx`` are the tracklet points of that frame, in the order registered."""
+    tlabel = np.full(tr.n, -1, dtype=np.int64)
+    ok = reg.assignment >= 0
+    tlabel[tr.tracklet[idx[reg.assignment[ok]]]] = np.flatnonzero(ok)
+    return tlabel
+
+
 def _reseed_frame(tr: Tracklets, tlabel: np.ndarray, N: int, tried: list, *, spacing: int = 30):
     """A frame where most of the points carry no label although a face is
     there: the one whose unlabelled points belong to the longest tracklets,
@@ -801,10 +810,7 @@ def label_capture(
             N = tpl.n_labels
             assign = np.full((F, N), -1, dtype=np.int64)
             resid = np.full((F, N), np.nan, dtype=np.float32)
-            tlabel = np.full(tr.n, -1, dtype=np.int64)
-            for k, j in enumerate(reg.assignment):
-                if j >= 0:
-                    tlabel[tr.tracklet[idx[j]]] = k
+            tlabel = _seed_labels(tr, idx, reg)
             reference = reg.fitted.copy()
         else:
             # labels carried over from the overlap with the previous window
@@ -822,10 +828,7 @@ def label_capture(
                 except RegistrationError:
                     wreg = None
                 if wreg is not None:
-                    tlabel[:] = -1
-                    for k, j in enumerate(wreg.assignment):
-                        if j >= 0:
-                            tlabel[tr.tracklet[idx[j]]] = k
+                    tlabel = _seed_labels(tr, idx, wreg)
                     reference = wreg.fitted.copy()
         step()
         tr, tlabel, d, reference, it = _refine(
