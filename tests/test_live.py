@@ -165,6 +165,69 @@ def test_garbage_packets_raise_only_malformed_packet():
     assert any(flipped)
 
 
+def _full_frame(version, rng) -> bytes:
+    """A frame with every list NatNet has (marker sets, legacy points, rigid
+    bodies, skeletons, assets, labelled markers with an occluded one, force
+    plates, devices), built byte by byte as the SDK sample reads it."""
+    import struct
+
+    def section(items):
+        body = b"".join(items)
+        return struct.pack("<i", len(items)) + (struct.pack("<i", len(body)) if version >= (4, 1) else b"") + body
+
+    def rigid(i):
+        return struct.pack("<I3f4ffh", i, *rng.normal(size=7), 0.001, 1)
+
+    def channels(lengths):
+        return struct.pack("<Ii", 3, len(lengths)) + b"".join(
+            struct.pack("<i", k) + rng.normal(size=k).astype("<f4").tobytes() for k in lengths)
+
+    labelled = [struct.pack("<I3ffhf", 100 + i, *rng.normal(scale=0.1, size=3), 0.01,
+                            P.OCCLUDED if i == 2 else P.PC_SOLVED, 0.0002) for i in range(5)]
+    out = [struct.pack("<i", 42),
+           section([b"face\0" + struct.pack("<i", 2) + rng.normal(size=6).astype("<f4").tobytes()]),
+           section([rng.normal(size=3).astype("<f4").tobytes() for _ in range(3)]),
+           section([rigid(1), rigid(2)]),
+           section([struct.pack("<Ii", 7, 2) + rigid(3) + rigid(4)])]
+    if version >= (4, 1):
+        out.append(section([struct.pack("<Ii", 9, 1) + rigid(5) + struct.pack("<i", 2)
+                            + struct.pack("<I3ffhf", 1, 0.1, 0.2, 0.3, 0.01, 0, 0.0) * 2]))
+    out += [section(labelled), section([channels([1, 3])]), section([channels([2])])]
+    if version >= (4, 0):
+        out.append(struct.pack("<IIdQQQIIh", 0, 0, 3.5, 11, 12, 13, 3, 0, 1))
+    else:
+        out.append(struct.pack("<IIdQQQh", 0, 0, 3.5, 11, 12, 13, 1))
+    return P.message(P.NAT_FRAMEOFDATA, b"".join(out))
+
+
+def _read(blob, version, reader):
+    try:
+        f = P.decode_frame(blob, version, reader=reader)
+    except P.MalformedPacket:
+        return None
+    return f.frame, f.timestamp, f.transmit_stamp, f.recording, f.points.tobytes(), f.ids.tobytes()
+
+
+@pytest.mark.parametrize("version", P.VERSIONS)
+def test_fast_frame_reader_reads_what_natnet_reads(version):
+    rng = np.random.default_rng(5)
+    full = _full_frame(version, rng)
+    f = P.decode_frame(full, version, reader="struct")
+    assert (f.frame, f.timestamp, f.transmit_stamp, f.recording) == (42, 3.5, 13, True)
+    np.testing.assert_array_equal(f.ids, [100, 101, 103, 104])  # the occluded marker left out
+    replay = P.encode_frame(8, 0.5, rng.normal(size=(19, 3)), np.arange(19), version=version,
+                            marker_sets=[("face", rng.normal(size=(4, 3)))])
+    blobs = [full, replay] + [full[:n] for n in range(0, len(full), 5)]
+    for _ in range(400):  # corrupted: each reader refuses it or both read the same frame
+        b = bytearray(full if rng.random() < 0.5 else replay)
+        for i in rng.integers(4, len(b), int(rng.integers(1, 4))):
+            b[i] = int(rng.integers(0, 256))
+        blobs.append(bytes(b))
+    got = [(_read(b, version, "struct"), _read(b, version, "natnet")) for b in blobs]
+    assert all(a == b for a, b in got)
+    assert sum(a is None for a, _ in got) > 20 and sum(a is not None for a, _ in got) > 20
+
+
 def test_server_info_and_model_definition_roundtrip():
     info = P.ServerInfo("Motive", (3, 1, 0, 0), (4, 1), 10_000_000, 1511, True, "239.255.42.99")
     assert P.decode_server_info(P.encode_server_info(info)) == info

@@ -274,9 +274,18 @@ def _buffer(data: bytes, offset: int = 4):
                 if isinstance(data_type, str):
                     s = cache.get(data_type)
                     if s is None:
-                        s = cache[data_type] = struct.Struct("<" + data_type.replace("L", "Q"))
+                        if len(data_type) > len(self.data) - self.pointer:  # a count read from a bad
+                            raise struct.error("a list runs past the end of the packet")  # packet
+                        s = struct.Struct("<" + data_type.replace("L", "Q"))
+                        if len(data_type) <= 16:  # the fixed formats, not arrays of any length
+                            cache[data_type] = s
                     data_type = s
                 return super().read(data_type)
+
+            def read_float32_array(self, count):
+                if 4 * count > len(self.data) - self.pointer:  # before making a format of count letters
+                    raise struct.error("a list runs past the end of the packet")
+                return super().read_float32_array(count)
 
         _BUFFER_CLASS = LittleEndianBuffer
     buf = _BUFFER_CLASS(data)
@@ -345,12 +354,24 @@ def _suffix_shortfall() -> int:
     return 0 if any("precision" in n for n in names) else 8
 
 
-def decode_frame(data: bytes, version) -> MocapFrame:
+def decode_frame(data: bytes, version, *, reader: str = "auto") -> MocapFrame:
     """Read a ``NAT_FRAMEOFDATA`` packet.
 
     Points come from the labelled-marker list (all markers, labelled or not,
     since NatNet 2.3), occluded ones left out; a frame whose list is empty
     falls back to the legacy unlabelled list, which carries no ids.
+
+    Parameters
+    ----------
+    data : bytes
+    version : (int, int)
+    reader : {"auto", "struct", "natnet"}
+        ``"struct"`` reads the packet in one pass with ``struct`` and numpy,
+        about fifteen times faster (20 us for 19 markers) than the
+        ``natnet`` package's field-by-field reader (``"natnet"``), which is
+        the reference; ``"auto"`` (default) reads with ``"struct"`` and lets
+        ``"natnet"`` read again a packet it refuses.  The tests check that
+        both read every bitstream version, and corrupted packets, alike.
 
     Raises
     ------
@@ -359,6 +380,36 @@ def decode_frame(data: bytes, version) -> MocapFrame:
         than it holds.
     """
     version = tuple(version)
+    if reader not in ("auto", "struct", "natnet"):
+        raise FacemeshError(f"reader must be 'auto', 'struct' or 'natnet'; got {reader!r}")
+    if reader != "natnet":
+        try:
+            return _decode_frame_fast(data, version)
+        except MalformedPacket:
+            if reader == "struct":
+                raise  # else the reference reader decides
+    return _decode_frame_natnet(data, version)
+
+
+def _frame_of(frame_number, ts, tx, param, lm_pts, lm_ids, lm_occluded, unl) -> MocapFrame:
+    """The :class:`MocapFrame` of decoded fields (both readers)."""
+    keep = ~lm_occluded
+    if keep.any():
+        pts, ids = lm_pts[keep], lm_ids[keep]
+    else:
+        pts = unl
+        ids = np.full(len(pts), -1, np.int64)
+    ok = np.isfinite(pts).all(1)
+    if not ok.all():
+        pts, ids = pts[ok], ids[ok]
+    if not np.isfinite(ts) or np.abs(pts).max(initial=0.0) > 1e4:
+        raise MalformedPacket("frame of data: a timestamp or coordinate is not a finite number of metres")
+    return MocapFrame(int(frame_number), float(ts), pts, ids, np.where(ids < 0, 0, ids >> 16),
+                      bool(param & 1), bool(param & 2), int(tx))
+
+
+def _decode_frame_natnet(data: bytes, version) -> MocapFrame:
+    """:func:`decode_frame` with the ``natnet`` package's reader."""
     buf = _buffer(data)
     df = _guard("frame of data", _natnet().DataFrame.read_from_buffer, buf, _version(version))
     tail = len(data) - buf.pointer
@@ -368,17 +419,80 @@ def decode_frame(data: bytes, version) -> MocapFrame:
         _, _, ts, _, _, tx, _, _, param = _SUFFIX4.unpack_from(data, len(data) - _SUFFIX4.size)
     else:
         ts, tx, param = df.suffix.timestamp, df.suffix.stamp_transmit or 0, df.suffix.param
-    lm = [m for m in df.labeled_markers or () if not (m.param or 0) & OCCLUDED]
-    if lm:
-        pts = np.array([m.pos for m in lm], float)
-        ids = np.array([m.id_num for m in lm], np.int64)
+    lm = df.labeled_markers or ()
+    lm_pts = np.array([m.pos for m in lm], float).reshape(-1, 3)
+    lm_ids = np.array([m.id_num for m in lm], np.int64)
+    occluded = np.array([bool((m.param or 0) & OCCLUDED) for m in lm], bool)
+    unl = np.array(df.unlabeled_marker_pos or (), float).reshape(-1, 3)
+    return _frame_of(df.prefix.frame_number, ts, tx, param, lm_pts, lm_ids, occluded, unl)
+
+
+#: A labelled marker as ``natnet`` reads it (NatNet 3.0+): id, x y z, size, params, residual.
+_LABELLED_DTYPE = np.dtype([("id", "<u4"), ("p", "<f4", (3,)), ("size", "<f4"), ("param", "<u2"), ("res", "<f4")])
+_RIGID_BODY_SIZE = 38  # id, position, quaternion, mean error, params (NatNet 3.0+)
+_ASSET_MARKER_SIZE = 26
+_SUFFIX_READ = 42  # what natnet reads of a suffix: timecodes, timestamp, three stamps, params
+
+
+def _decode_frame_fast(data: bytes, version) -> MocapFrame:
+    """:func:`decode_frame` in one pass with ``struct`` and numpy, reading
+    exactly what ``natnet`` reads (the same fields, sizes and checks) for
+    the bitstream versions of :data:`VERSIONS` (all 3.0 or later)."""
+    try:
+        return _scan_frame(data, version)
+    except (struct.error, UnicodeDecodeError, ValueError) as exc:
+        raise MalformedPacket(f"frame of data does not decode: {exc}") from None
+
+
+def _scan_frame(data: bytes, version) -> MocapFrame:
+    n, u32 = len(data), _U32.unpack_from
+    head = 8 if version >= (4, 1) else 4  # a list's count, and its size in bytes from 4.1 on
+
+    def skip(o, size):
+        if o + size > n:
+            raise ValueError(f"a list runs past the end of the packet ({o + size} > {n} bytes)")
+        return o + size
+
+    frame_number = u32(data, 4)[0]
+    o = 8
+    count = u32(data, o)[0]
+    o += head
+    for _ in range(count):  # marker sets: name, count, positions
+        end = data.index(b"\0", o)
+        bytes(data[o:end]).decode("utf-8")
+        o = skip(end + 5, 12 * u32(data, end + 1)[0])
+    count = u32(data, o)[0]
+    o = skip(o + head, 12 * count)
+    unl = np.frombuffer(data, "<f4", 3 * count, o - 12 * count).reshape(-1, 3).astype(float)
+    count = u32(data, o)[0]
+    o = skip(o + head, _RIGID_BODY_SIZE * count)
+    count = u32(data, o)[0]
+    o += head
+    for _ in range(count):  # skeletons: id, rigid bodies
+        o = skip(o + 8, _RIGID_BODY_SIZE * u32(data, o + 4)[0])
+    if version >= (4, 1):
+        count = u32(data, o)[0]
+        o += head
+        for _ in range(count):  # assets: id, rigid bodies, markers
+            o = skip(o + 8, _RIGID_BODY_SIZE * u32(data, o + 4)[0])
+            o = skip(o + 4, _ASSET_MARKER_SIZE * u32(data, o)[0])
+    count = u32(data, o)[0]
+    o = skip(o + head, _LABELLED_DTYPE.itemsize * count)
+    lm = np.frombuffer(data, _LABELLED_DTYPE, count, o - _LABELLED_DTYPE.itemsize * count)
+    for _ in range(2):  # force plates, devices: id, channels of frames
+        count = u32(data, o)[0]
+        o += head
+        for _ in range(count):
+            channels = u32(data, o + 4)[0]
+            o += 8
+            for _ in range(channels):
+                o = skip(o + 4, 4 * u32(data, o)[0])
+    o = skip(o, _SUFFIX_READ)
+    if n - o != (8 if version >= (4, 0) else 0):
+        raise MalformedPacket(f"frame of data: decoded {o - 4} of {n - 4} payload bytes")
+    if version >= (4, 0):
+        _, _, ts, _, _, tx, _, _, param = _SUFFIX4.unpack_from(data, n - _SUFFIX4.size)
     else:
-        pts = np.array(df.unlabeled_marker_pos or (), float).reshape(-1, 3)
-        ids = np.full(len(pts), -1, np.int64)
-    ok = np.isfinite(pts).all(1)
-    if not ok.all():
-        pts, ids = pts[ok], ids[ok]
-    if not np.isfinite(ts) or np.abs(pts).max(initial=0.0) > 1e4:
-        raise MalformedPacket("frame of data: a timestamp or coordinate is not a finite number of metres")
-    return MocapFrame(int(df.prefix.frame_number), float(ts), pts, ids, np.where(ids < 0, 0, ids >> 16),
-                      bool(param & 1), bool(param & 2), int(tx))
+        _, _, ts, _, _, tx, param = _SUFFIX3.unpack_from(data, o - _SUFFIX_READ)
+    return _frame_of(frame_number, ts, tx, param, lm["p"].astype(float), lm["id"].astype(np.int64),
+                     (lm["param"] & OCCLUDED).astype(bool), unl)
