@@ -22,6 +22,7 @@ liblsl configuration that keeps discovery on this machine; point the
 
 from __future__ import annotations
 
+import ctypes
 import time
 from collections import deque
 from pathlib import Path
@@ -137,7 +138,14 @@ class LslPublisher:
         self._lsl = lsl
         self.outlet = lsl.StreamOutlet(info, 0, 60)
         self.clock = ClockMap()
-        self.sample = np.full(self.n_channels, np.nan)
+        # the sample lives in a ctypes array that liblsl reads in place: no list, no copy per frame
+        self._buffer = (ctypes.c_double * self.n_channels)()
+        self.sample = np.frombuffer(self._buffer, np.float64)
+        self.sample[:] = np.nan
+        self._push_raw = getattr(self.outlet, "do_push_sample", None)  # pylsl's binding of lsl_push_sample_dtp
+        self._handle = getattr(getattr(lsl, "util", None), "handle_error", None)
+        if self._push_raw is None or self._handle is None or not hasattr(self.outlet, "obj"):
+            self._push_raw = None  # another pylsl: its push_sample
 
     def sample_of(self, frame) -> np.ndarray:
         """The channel values of a :class:`~facemesh.live.stream.LiveFrame`."""
@@ -152,7 +160,11 @@ class LslPublisher:
         """Publish one frame; returns the sample pushed."""
         s = self.sample_of(frame)
         arrival = self._lsl.local_clock() - (time.time_ns() - frame.received_ns) * 1e-9
-        self.outlet.push_sample(s.tolist(), self.clock.map(frame.timestamp, arrival))
+        stamp = self.clock.map(frame.timestamp, arrival)
+        if self._push_raw is None:
+            self.outlet.push_sample(s.tolist(), stamp)
+        else:  # what push_sample does, without building a list and a ctypes array each frame
+            self._handle(self._push_raw(self.outlet.obj, self._buffer, ctypes.c_double(stamp), ctypes.c_int(1)))
         return s
 
     def close(self) -> None:

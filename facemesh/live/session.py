@@ -20,7 +20,7 @@ from facemesh.capture import Capture
 from facemesh.errors import FacemeshError
 from facemesh.live.stream import LiveStream
 
-__all__ = ["Latency", "LabelledRecorder", "RawRecorder", "LiveSession", "LiveSummary", "status_line",
+__all__ = ["Latency", "FrameCollector", "LabelledRecorder", "RawRecorder", "LiveSession", "LiveSummary", "status_line",
            "segment_path", "set_realtime"]
 
 
@@ -54,19 +54,29 @@ def segment_path(path, segment: int) -> Path:
 
 
 class Latency:
-    """Packet-in to sample-out latencies, milliseconds."""
+    """Packet-in to sample-out latencies, milliseconds, kept in a numpy
+    array that grows by doubling (8 bytes a frame, not a Python float)."""
 
     def __init__(self):
-        self.values: list[float] = []
+        self._values = np.empty(4096)
+        self._n = 0
+
+    @property
+    def values(self) -> np.ndarray:
+        """(n,) float, milliseconds, in the order the frames were published."""
+        return self._values[: self._n]
 
     def add(self, received_ns: int) -> float:
         ms = (time.time_ns() - received_ns) * 1e-6
-        self.values.append(ms)
+        if self._n == len(self._values):
+            self._values = np.concatenate([self._values, np.empty(len(self._values))])
+        self._values[self._n] = ms
+        self._n += 1
         return ms
 
     def percentile(self, q: float, *, last: int | None = None) -> float:
         v = self.values[-last:] if last else self.values
-        return float(np.percentile(v, q)) if v else float("nan")
+        return float(np.percentile(v, q)) if len(v) else float("nan")
 
 
 class _Segments:
@@ -139,6 +149,45 @@ class RawRecorder(_Segments):
                                     "facemesh live segment": str(k + 1)})
             out.append(io.write_motive_csv(p, cap))
         return out
+
+
+class FrameCollector:
+    """Python's cyclic garbage collector run between frames, not inside one.
+
+    While a session runs, the objects made before it (modules, the
+    template, the labeller's set-up) are frozen out of the collector's
+    reach (``gc.freeze``) and automatic collection is off; after each
+    published frame :meth:`after_frame` collects the young generations when
+    automatic collection would have (Python's own thresholds), so a
+    collection delays no frame's way from packet to sample.  Leaving
+    restores the collector as it was.  Automatic collection is off for the
+    whole process meanwhile (``gc`` has no per-thread switch).
+    """
+
+    def __enter__(self) -> "FrameCollector":
+        import gc
+
+        self._gc = gc
+        self._was_enabled = gc.isenabled()
+        self._collections = 0
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        return self
+
+    def after_frame(self) -> None:
+        gc = self._gc
+        t0, t1, t2 = gc.get_threshold()
+        if t0 and gc.get_count()[0] > t0:
+            self._collections += 1
+            n = self._collections
+            gc.collect(2 if t1 and t2 and n % (t1 * t2) == 0 else 1 if t1 and n % t1 == 0 else 0)
+
+    def __exit__(self, *exc) -> bool:
+        self._gc.unfreeze()
+        if self._was_enabled:
+            self._gc.enable()
+        return False
 
 
 @dataclass
@@ -240,19 +289,17 @@ class LiveSession:
             the outlet is closed and nothing is written.
         """
         start = time.monotonic()
-        last_status, count0, seen = start, 0, 0
+        last_status, count0 = start, 0
         try:
-            for frame in self.stream:
-                self._handle(frame)
-                now = time.monotonic()
-                seen = int(np.isfinite(frame.labels.positions).all(1).sum())
-                if self.on_status is not None and now - last_status > 0.25:
-                    fps = (self.published - count0) / (now - last_status)
-                    self.on_status(status_line(self.stream.stats, self.latency, fps=fps, seen=seen,
-                                               n_labels=len(self.stream.labels)))
-                    last_status, count0 = now, self.published
-                if self.duration is not None and now - start >= self.duration:
-                    break
+            with FrameCollector() as collector:
+                for frame in self.stream:
+                    self._handle(frame)
+                    collector.after_frame()
+                    now = time.monotonic()
+                    if self.on_status is not None and now - last_status > 0.25:
+                        last_status, count0 = self._status(frame, now, last_status, count0)
+                    if self.duration is not None and now - start >= self.duration:
+                        break
         except KeyboardInterrupt:
             pass
         finally:
@@ -262,6 +309,14 @@ class LiveSession:
         written = self._write()
         lat = {q: self.latency.percentile(q) for q in (50, 99)}
         return LiveSummary(self.stream.stats, lat, written, time.monotonic() - start, self.published)
+
+    def _status(self, frame, now: float, last_status: float, count0: int) -> tuple[float, int]:
+        """Hand the status line to ``on_status``; the time and count it was made at."""
+        seen = int(np.isfinite(frame.labels.positions).all(1).sum())
+        fps = (self.published - count0) / (now - last_status)
+        self.on_status(status_line(self.stream.stats, self.latency, fps=fps, seen=seen,
+                                   n_labels=len(self.stream.labels)))
+        return now, self.published
 
     def _write(self) -> list[Path]:
         rate = self.stream.stats.rate or 120.0

@@ -42,6 +42,7 @@ RETRY = 1.0  # seconds between connection requests while silent
 RESET_AFTER = 2.0  # seconds of silence after which the labeller starts afresh
 KEEPALIVE = 1.0
 CHOOSE = 1.0  # seconds of frames the template is chosen from, when none is given
+RATE_EVERY = 16  # frames between looks at the measured frame rate
 
 
 @dataclass(frozen=True)
@@ -215,6 +216,7 @@ class LiveStream:
         self._pending: deque = deque()  # requests awaiting a NAT_RESPONSE
         self._held: deque = deque()  # frames that came before the rate was known
         self._dts: deque = deque(maxlen=64)
+        self._n_dts = 0
         self._other_version = (None, 0)
         self._closed = False
         self._info_time = 0.0
@@ -321,11 +323,15 @@ class LiveStream:
             raise
 
     def _measure_rate(self, previous: float | None, ts: float) -> None:
+        """Follow the frame rate from the last :attr:`_dts` frame steps,
+        looked at every :data:`RATE_EVERY` frames (a percentile on every
+        frame cost a tenth of a millisecond of each frame's latency)."""
         if previous is not None:
             dt = ts - previous
             if 0 < dt < 1.0:
                 self._dts.append(dt)
-        if not self._rate_fixed and len(self._dts) == self._dts.maxlen:
+                self._n_dts += 1
+        if not self._rate_fixed and len(self._dts) == self._dts.maxlen and self._n_dts % RATE_EVERY == 0:
             lo, mid, hi = np.percentile(self._dts, (20, 50, 80))
             rate = 1.0 / float(mid)
             steady = hi - lo < 0.05 * mid  # the window holds one rate, not the change between two
