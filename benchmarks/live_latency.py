@@ -9,11 +9,17 @@ kernel's receive time of the NatNet packet (``SO_TIMESTAMPNS``) to the return
 of ``push_sample``.  Baseline, in the same run: the same path with a labeller
 that does nothing (decode + LSL only), so the labelling's share shows.
 
+``--realtime`` repeats the runs with the client under ``SCHED_FIFO`` (what
+``facemesh live --realtime`` does); the LSL consumer always runs under the
+ordinary policy, as a recorder would.  ``--stages`` also prints where each
+frame's time goes: receive, waiting behind earlier packets, decode and
+sequencing, labelling, head pose, LSL push.
+
 Everything stays on 127.0.0.1 (unicast NatNet; LSL with a machine-only
 configuration through ``LSLAPICFG``).  The machine is shared: the load average
 is printed with the figures.
 
-Usage: python benchmarks/live_latency.py [--seconds 60] [--rates 120 240] [--baseline-seconds 20] [--realtime]
+Usage: python benchmarks/live_latency.py [--seconds 60] [--rates 120 240] [--baseline-seconds 20] [--realtime] [--stages]
 """
 
 from __future__ import annotations
@@ -37,7 +43,10 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 CONSUMER = r"""
-import sys, pylsl
+import os, sys
+if hasattr(os, "sched_setscheduler"):  # an ordinary recorder: not under the client's real-time policy
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+import pylsl
 infos = pylsl.resolve_byprop("name", sys.argv[1], 1, 60)
 inlet = pylsl.StreamInlet(infos[0], max_buflen=600)
 inlet.open_stream(timeout=60)
@@ -114,7 +123,72 @@ def _now():
     return time.perf_counter()
 
 
-def run(rate: float, seconds: float, *, relay: bool, realtime: bool = False) -> dict:
+class Stages:
+    """Where a frame's time goes (``--stages``): wall-clock stamps
+    (``time.time_ns``, the clock of the kernel's receive stamp) around each
+    step of ``live``'s path, keyed by the packet's receive time."""
+
+    STEPS = (("recv", "kernel -> recvmsg returns"), ("seq0", "waiting in this process (earlier packets)"),
+             ("seq1", "decode + sequencing"), ("lab1", "labelling"), ("pose1", "head pose"),
+             ("push0", "frame to the session"), ("push1", "LSL push (sample, clock, push_sample)"))
+
+    def __init__(self):
+        import importlib
+
+        from facemesh.live import lsl, net
+
+        stream = importlib.import_module("facemesh.live.stream")
+        self.stamps: dict[int, dict] = {}
+        st, stamp = self.stamps, time.time_ns
+
+        def wrap(owner, name, key_of, before, after):
+            inner = getattr(owner, name)
+
+            def timed(*a, **k):
+                key = key_of(a)
+                if before:
+                    st.setdefault(key, {})[before] = stamp()
+                out = inner(*a, **k)
+                key = key if key is not None else (out[2] if out else None)
+                if key is not None:
+                    st.setdefault(key, {})[after] = stamp()
+                return out
+            setattr(owner, name, timed)
+
+        wrap(net, "receive", lambda a: None, None, "recv")
+        wrap(stream.LiveStream, "_frame", lambda a: a[2], "seq0", "seq1")
+        wrap(lsl.LslPublisher, "push", lambda a: a[1].received_ns, "push0", "push1")
+        label, pose = stream.LiveStream._label, stream.HeadPoser.pose
+        current = {}
+
+        def _label(self_, frame, t_ns):
+            current["t"] = t_ns
+            return label(self_, frame, t_ns)
+
+        def _pose(self_, *a, **k):
+            st.setdefault(current["t"], {})["lab1"] = stamp()
+            out = pose(self_, *a, **k)
+            st[current["t"]]["pose1"] = stamp()
+            return out
+        stream.LiveStream._label, stream.HeadPoser.pose = _label, _pose
+
+    def summary(self) -> list[tuple[str, float, float]]:
+        """(step, p50 ms, p99 ms) of each step a published frame went through
+        (from the step before it in that frame; the relay has no pose)."""
+        took = {k: [] for k, _ in self.STEPS}
+        for t, d in self.stamps.items():
+            if "push1" not in d:
+                continue
+            prev = t
+            for k, _ in self.STEPS:
+                if k in d:
+                    took[k].append((d[k] - prev) * 1e-6)
+                    prev = d[k]
+        self.stamps.clear()
+        return [(what, *np.percentile(took[k], (50, 99))) for k, what in self.STEPS if took[k]]
+
+
+def run(rate: float, seconds: float, *, relay: bool, realtime: bool = False, stages: Stages | None = None) -> dict:
     from facemesh.label import OnlineLabeller
     from facemesh.live import LiveSession
     from facemesh.template import load_template
@@ -161,6 +235,8 @@ def run(rate: float, seconds: float, *, relay: bool, realtime: bool = False) -> 
                    ready=state.get("ready", False))
         if not relay:
             res["label_p50"], res["label_p99"] = np.percentile(lab.ms, 50), np.percentile(lab.ms, 99)
+        if stages is not None:
+            res["stages"] = stages.summary()
         return res
     finally:
         if realtime:
@@ -179,6 +255,7 @@ def main(argv=None) -> int:
     ap.add_argument("--baseline-seconds", type=float, default=20.0)
     ap.add_argument("--rates", type=float, nargs="+", default=[120.0, 240.0])
     ap.add_argument("--realtime", action="store_true", help="also run with the client under SCHED_FIFO (needs root)")
+    ap.add_argument("--stages", action="store_true", help="also print where each frame's time goes, step by step")
     args = ap.parse_args(argv)
     from facemesh.live.lsl import write_loopback_config
 
@@ -186,11 +263,12 @@ def main(argv=None) -> int:
     write_loopback_config(cfg)
     os.environ["LSLAPICFG"] = str(cfg)  # before pylsl loads, here and in the children
     print(f"{os.cpu_count()} cores; load average at start {os.getloadavg()[0]:.2f} (shared machine)")
-    rows = [run(r, args.seconds, relay=False) for r in args.rates]
-    rows.append(run(max(args.rates), args.baseline_seconds, relay=True))
+    stages = Stages() if args.stages else None
+    rows = [run(r, args.seconds, relay=False, stages=stages) for r in args.rates]
+    rows.append(run(max(args.rates), args.baseline_seconds, relay=True, stages=stages))
     if args.realtime:  # the same, with the client under SCHED_FIFO (facemesh live --realtime)
-        rows += [run(r, args.seconds, relay=False, realtime=True) for r in args.rates]
-        rows.append(run(max(args.rates), args.baseline_seconds, relay=True, realtime=True))
+        rows += [run(r, args.seconds, relay=False, realtime=True, stages=stages) for r in args.rates]
+        rows.append(run(max(args.rates), args.baseline_seconds, relay=True, realtime=True, stages=stages))
     head = (f"{'path':<17} {'Hz':>5} {'sent':>6} {'published':>9} {'dropped':>7} {'LSL got':>7} {'ch':>3} "
             f"{'p50 ms':>7} {'p99 ms':>7} {'p99.9':>7} {'max':>7} {'>2ms':>5} {'label p50/p99':>14} "
             f"{'CPU':>5} {'load':>11}")
@@ -200,6 +278,10 @@ def main(argv=None) -> int:
         print(f"{r['mode']:<17} {r['rate']:>5.0f} {r['sent']:>6} {r['published']:>9} {r['dropped']:>7} {r['lsl']:>7} "
               f"{r['channels']:>3} {r['p50']:>7.3f} {r['p99']:>7.3f} {r['p999']:>7.3f} {r['max']:>7.2f} {r['over2']:>5} "
               f"{lab:>14} {r['cpu']:>5.0%} {r['load'][0]:>5.2f}>{r['load'][1]:<5.2f}")
+    for r in rows:
+        if "stages" in r:
+            print(f"{r['mode']}, {r['rate']:.0f} Hz, step by step (p50 / p99 ms): "
+                  + "; ".join(f"{what} {a:.3f} / {b:.3f}" for what, a, b in r["stages"]))
     for r in rows:
         if r["mode"].startswith("label") and r["rate"] == 240.0:
             ok = r["p99"] <= 2.0 and r["dropped"] == 0 and r["published"] == r["sent"] == r["lsl"]
