@@ -320,6 +320,35 @@ def test_sequencer_finds_a_restart_soon_after_the_start():
     assert s2.classify(0, 0.0, 100.0, st2, stamp=1) == "restart" and st2.late == 0
 
 
+# ------------------------------------------------------- the session's path
+def test_frame_collector_collects_between_frames_and_restores_the_collector():
+    import gc
+
+    from facemesh.live.session import FrameCollector
+
+    assert gc.isenabled()
+    with FrameCollector() as collector:
+        assert not gc.isenabled() and gc.get_freeze_count() > 0  # what existed before is out of reach
+        for _ in range(3 * gc.get_threshold()[0]):  # cyclic garbage, more than a generation's threshold
+            a = []
+            a.append(a)
+        assert gc.get_count()[0] > gc.get_threshold()[0]  # nothing collected it inside the "frame"
+        collector.after_frame()
+        assert gc.get_count()[0] < gc.get_threshold()[0]  # collected after it
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_latencies_are_kept_in_order_past_the_first_block():
+    from facemesh.live.session import Latency
+
+    lat = Latency()
+    t = time.time_ns()
+    for k in range(5000):
+        lat.add(t - k * 1_000_000)  # k ms ago, give or take the time to get here
+    v = lat.values
+    assert len(v) == 5000 and (np.diff(v) > 0).all() and abs(v[-1] - v[0] - 4999) < 50
+
+
 # ----------------------------------------------- the independent natnet client
 @pytest.mark.parametrize("version", ["3.0", "4.1"])
 def test_replay_packets_decode_with_the_natnet_client(serve, version):
