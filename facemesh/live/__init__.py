@@ -18,7 +18,7 @@ for decoding, with its own sockets (:mod:`facemesh.live.client`); LSL is
 
 from facemesh.live.client import LiveStats
 from facemesh.live.replay import Faults, ReplayServer, ReplayStats
-from facemesh.live.session import LiveSession, LiveSummary
+from facemesh.live.session import FrameCollector, LiveSession, LiveSummary
 from facemesh.live.stream import HeadPose, LiveFrame, LiveStream, stream
 
 __all__ = [
@@ -29,6 +29,7 @@ __all__ = [
     "LiveStats",
     "LiveSession",
     "LiveSummary",
+    "FrameCollector",
     "ReplayServer",
     "ReplayStats",
     "Faults",

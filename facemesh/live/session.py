@@ -162,6 +162,16 @@ class FrameCollector:
     collection delays no frame's way from packet to sample.  Leaving
     restores the collector as it was.  Automatic collection is off for the
     whole process meanwhile (``gc`` has no per-thread switch).
+
+    Examples
+    --------
+    A loop of one's own over :func:`facemesh.live.stream`:
+
+    >>> from facemesh.live import FrameCollector, stream              # doctest: +SKIP
+    >>> with FrameCollector() as gc_, stream("127.0.0.1", template="face19") as frames:  # doctest: +SKIP
+    ...     for f in frames:
+    ...         send(f.labels.positions, f.pose.quaternion)
+    ...         gc_.after_frame()
     """
 
     def __enter__(self) -> "FrameCollector":
