@@ -179,6 +179,7 @@ class FrameCollector:
 
         self._gc = gc
         self._was_enabled = gc.isenabled()
+        self._was_frozen = gc.get_freeze_count() > 0  # the caller froze objects: leave them frozen
         self._collections = 0
         gc.collect()
         gc.freeze()
@@ -194,7 +195,8 @@ class FrameCollector:
             gc.collect(2 if t1 and t2 and n % (t1 * t2) == 0 else 1 if t1 and n % t1 == 0 else 0)
 
     def __exit__(self, *exc) -> bool:
-        self._gc.unfreeze()
+        if not self._was_frozen:
+            self._gc.unfreeze()
         if self._was_enabled:
             self._gc.enable()
         return False
