@@ -422,10 +422,11 @@ def _check_lsl(samples, stamps, info, template_labels, F, rate):
     assert labels == [c[0] for c in channels(template_labels)]
     assert set(units[1:1 + 3 * n_labels]) == {"meters"} and labels[-7:-3] == ["Head_qx", "Head_qy", "Head_qz", "Head_qw"]
     # each sample carries its NatNet timestamp: the spacing is the frames', not the network's
-    # (the clock map's offset steps down when a packet arrives faster than any
-    # before it: a few intervals, under load, may be shortened by that step)
+    # (the clock map's offset steps when a packet arrives faster than any before
+    # it, or when the fastest one leaves its 5 s window: under load, a few
+    # intervals are changed by that step, a few ms, never by a frame's spread)
     err = np.abs(np.diff(stamps) - np.diff(samples[:, 0]) / rate)
-    assert (err <= 5e-4).mean() >= 0.99 and err.max() <= 2e-3, (np.sort(err)[-5:], err.argmax())
+    assert (err <= 5e-4).mean() >= 0.99 and err.max() <= 0.02, (np.sort(err)[-5:], err.argmax())
     q = samples[:, -7:-3]
     ok = np.isfinite(q).all(1)
     assert ok.mean() > 0.99 and np.allclose(np.linalg.norm(q[ok], axis=1), 1.0)
