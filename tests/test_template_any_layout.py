@@ -112,3 +112,20 @@ def test_create_from_any_frame_gets_every_side_right(size, naming):
             with pytest.raises(TemplateError, match="cannot tell which way is up"):
                 create_template(take, frame=frame, name="subject")
             _check(create_template(take, frame=frame, name="subject", up=up), truth, where)
+
+
+def test_following_fewer_named_markers_than_the_face_has_starts_from_a_frame_with_points():
+    """Given fewer names than markers (``template create --interactive`` with
+    3 names), the followed frame is one that shows the face, not an empty
+    frame at the take's start (which gave "got 0")."""
+    import dataclasses
+
+    from facemesh.synthetic import synthesize
+    from facemesh.template import track_points
+
+    syn = synthesize("face14", frames=300, seed=2)
+    points = syn.capture.points.copy()
+    points[:20] = np.nan  # the take starts before the subject is in view
+    tracked = track_points(dataclasses.replace(syn.capture, points=points), n_markers=3)
+    assert tracked.reference_frame >= 20
+    assert tracked.persistent.sum() >= 3

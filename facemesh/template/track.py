@@ -44,7 +44,10 @@ def _mode(values) -> int:
 
 
 def _reference_row(capture: Capture, target: int) -> int:
-    """The frame whose points belong to the longest tracklets and that shows ``target`` points."""
+    """The frame whose points belong to the longest tracklets and that shows
+    ``target`` points: a frame with fewer loses a whole take's worth per
+    missing point, one with more loses at least what an extra point can add
+    (a quarter take), and a frame with no point is never chosen."""
     from facemesh.label import link_tracklets
 
     F = capture.n_frames
@@ -52,7 +55,8 @@ def _reference_row(capture: Capture, target: int) -> int:
     tr = link_tracklets(capture.points)
     score = np.zeros(F)
     np.add.at(score, tr.frame, np.minimum(tr.length[tr.tracklet], F / 4))
-    score -= np.abs(counts - target) * F
+    score -= np.maximum(target - counts, 0) * F + np.maximum(counts - target, 0) * (F / 4)
+    score[counts == 0] = -np.inf
     return int(np.argmax(score))
 
 
