@@ -586,3 +586,20 @@ def test_a_point_cache_never_takes_the_rest_frame_obj_of_another(files, tmp_path
     assert "would both write" in one_error_line(capsys)
     assert snapshot(pc2, obj) == before and sorted(p.name for p in tmp_path.iterdir()) == ["x.obj", "x.pc2"]
     assert main(["export", str(files["lab"]), "-o", str(pc2), "-q"]) == 0  # its own OBJ is x.pc2's to replace
+
+
+def test_a_broken_pipe_that_is_not_stdout_is_an_error(files, tmp_path):
+    """A ``BrokenPipeError`` from a socket or a child's pipe, with stdout
+    still read, is an error line and exit 2, not the quiet exit of ``| head``."""
+    import subprocess
+
+    script = ("import sys, facemesh.live\n"
+              "def gone(*a, **k): raise BrokenPipeError(32, 'Broken pipe')\n"
+              "facemesh.live.ReplayServer = gone\n"
+              "from facemesh.cli import main\n"
+              "sys.exit(main(['replay', sys.argv[1]]))\n")
+    r = subprocess.run([sys.executable, "-c", script, str(files["raw"])], stdout=subprocess.PIPE,
+                       stderr=subprocess.PIPE, text=True, timeout=300,
+                       env=dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path)))
+    assert r.returncode == 2
+    assert r.stderr.strip() == "facemesh: error: Broken pipe"

@@ -46,9 +46,12 @@ def main(argv=None) -> int:
     except (FacemeshError, MissingExtraError) as exc:
         print(f"facemesh: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except BrokenPipeError:
-        _silence_stdout()  # the reader is gone: stop quietly, as Unix tools do, with no error line
-        return EXIT_BROKEN_PIPE
+    except BrokenPipeError as exc:
+        if _stdout_broken():
+            _silence_stdout()  # the reader is gone: stop quietly, as Unix tools do, with no error line
+            return EXIT_BROKEN_PIPE
+        print(f"facemesh: error: {exc.strerror or exc}", file=sys.stderr)  # a socket or a child's pipe
+        return EXIT_BAD_INPUT
     except OSError as exc:
         where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
         print(f"facemesh: error: {where}{exc.strerror or exc}", file=sys.stderr)
@@ -56,6 +59,19 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("facemesh: interrupted", file=sys.stderr)
         return 130
+
+
+def _stdout_broken() -> bool:
+    """Whether stdout's reader has gone (a broken pipe from anything else,
+    such as a socket, is an error like any other)."""
+    import select
+
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(ev & select.POLLERR for _, ev in poller.poll(0))  # a pipe with no reader
+    except (OSError, ValueError, AttributeError):  # stdout is not a file (tests, embedding)
+        return True
 
 
 def _silence_stdout() -> None:
