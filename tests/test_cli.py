@@ -1,3 +1,4 @@
+import json
 import subprocess
 import sys
 
@@ -91,6 +92,8 @@ def test_demo_runs_on_its_own_synthetic_capture(tmp_path, capsys):
     vertices = int(out.split(f"wrote {dense} (gltf: 600 frames, ")[1].split()[0])
     assert vertices >= 5000
     assert "dense mesh, rest" in (tmp_path / "report.html").read_text()
+    quality = json.loads((tmp_path / "demo_filled.quality.json").read_text())  # as label --fill writes it
+    assert quality["format"] == "facemesh-quality" and quality["labels"]
 
 
 def test_import_and_label_do_not_load_heavy_modules(raw_csv, tmp_path):

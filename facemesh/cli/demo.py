@@ -42,12 +42,13 @@ def cmd_demo(args) -> int:
 
 
 def _fill(outdir: Path, result, syn, show: bool) -> None:
-    """Fill the gaps, write the filled capture with its flags, and score the
-    filled samples against the generator's clean positions."""
+    """Fill the gaps, write the filled capture with its flags and quality
+    report (as ``label --fill`` does), and score the filled samples against
+    the generator's clean positions."""
     import numpy as np
 
     from facemesh import io
-    from facemesh.cli.fill import fill_line
+    from facemesh.cli.fill import fill_line, write_filled
     from facemesh.fill import fill_labelled
 
     update, close = progress(show, "filling")
@@ -55,13 +56,13 @@ def _fill(outdir: Path, result, syn, show: bool) -> None:
         filled = fill_labelled(result, progress=update)
     finally:
         close()
-    out = io.write_motive_csv(outdir / "demo_filled.csv", filled.capture)
+    out, quality, _ = write_filled(filled, outdir / "demo_filled.csv", "motive", labelling=result)
     f = filled.fill
     line = fill_line(filled)
     if result.template.name == syn.template.name and f.filled.any():
         err = np.linalg.norm(f.points[f.filled] - syn.positions[f.filled], axis=1) * 1000
         line += f"; {np.sqrt(np.mean(err ** 2)):.2f} mm RMSE against the generator's clean positions"
-    print(f"{line}\nwrote {out}, flags in {io.status_path(out).name}")
+    print(f"{line}\nwrote {out}, flags in {io.status_path(out).name}, quality in {quality.name}")
 
 
 def _dense(outdir: Path, result, show: bool):
