@@ -114,7 +114,7 @@ def label_capture(capture: Capture, template=None, *, options: LabelOptions | No
     tpl = None if template is None else load_template(template)
     for a, b, w0 in run.windows(tpl):
         tr = link_tracklets(capture.points[w0:b], gate=opts.link_gate, bridge=opts.bridge,
-                            compensate=opts.compensate, contact=opts.contact)
+                            compensate=opts.compensate, contact=opts.contact, across=opts.across)
         if run.template is None or run.assign is None:
             tlabel = run.start(tr, tpl, b - w0)
         else:
@@ -404,7 +404,8 @@ def choose_template(capture: Capture, *, candidates=None, tracklets: Tracklets |
     """
     opts = options or LabelOptions()
     tr = tracklets if tracklets is not None else link_tracklets(
-        capture.points, gate=opts.link_gate, bridge=opts.bridge, compensate=opts.compensate)
+        capture.points, gate=opts.link_gate, bridge=opts.bridge, compensate=opts.compensate,
+        across=opts.across)
     names = list(candidates) if candidates is not None else stock_templates()
     best, errors = None, []
     frames = int(tr.stop.max()) if tr.n else capture.n_frames

@@ -59,6 +59,11 @@ class LabelOptions:
     bridge : int
         Close gaps of up to this many frames in a tracklet where the
         continuation is unambiguous (0: never).
+    across : int
+        Link tracklets across runs of up to this many dropped frames (frames
+        with no points at all), with the head's motion over the run taken out,
+        where most points link unambiguously (0: never; see
+        :func:`facemesh.label.tracklets.link_tracklets`).
     compensate : bool
         Link again, with the head's motion taken out, where fast motion broke
         the links (a head shake, a face sliding out of view).
@@ -102,6 +107,7 @@ class LabelOptions:
     chunk_frames: int = 8192
     overlap: int = 300
     bridge: int = 10
+    across: int = 45
     compensate: bool = True
     contact: float = 0.004
     robust_pose: bool = True

@@ -81,7 +81,7 @@ def _compact(points: np.ndarray):
 
 
 def link_tracklets(points: np.ndarray, *, gate: float = 0.012, ratio: float = 2.0, margin: float = 0.0015,
-                   bridge: int = 10, compensate: bool = True, contact: float = 0.004,
+                   bridge: int = 10, compensate: bool = True, contact: float = 0.004, across: int = 45,
                    chunk: int | None = None) -> Tracklets:
     """Link points into tracklets by unambiguous mutual nearest neighbours.
 
@@ -110,6 +110,13 @@ def link_tracklets(points: np.ndarray, *, gate: float = 0.012, ratio: float = 2.
         its marker is farther), cut both tracklets where the contact starts
         and where it ends: which marker left a contact is the labeller's
         question, not the linker's (0: never).
+    across : int
+        Link across runs of up to this many frames with no points at all
+        (frames the system dropped), with the head's motion over the run
+        taken out (rigid ICP of the frame before onto the frame after), where
+        most points link unambiguously (0: never).  Every tracklet ends at
+        such a run otherwise, and the labels after it would be found from a
+        head pose carried stale over the whole rest of the take.
     chunk : int, optional
         Frames per vectorised block; default: about 16 million distances.
 
@@ -137,7 +144,9 @@ def link_tracklets(points: np.ndarray, *, gate: float = 0.012, ratio: float = 2.
             nxt[a:b] = _links(Q[a:b], Q[a + 1 : b + 1], gate=gate, ratio=ratio, margin=margin)
         if compensate and K >= 3:
             _relink_moving(Q, nxt, gate=gate, ratio=ratio, margin=margin, chunk=chunk)
-    tr = _chain(nxt, Q, col)
+    extra = _link_across(Q, nxt, max_gap=across, gate=gate, ratio=ratio, margin=margin) \
+        if across > 0 and K >= 3 and F > 2 else None
+    tr = _chain(nxt, Q, col, extra)
     if bridge > 0 and tr.n > 1:
         reach = min(gate, 0.3 * _spacing(Q))
         tr = _bridge(tr, max_gap=bridge, gate=gate, reach=reach, ratio=ratio, margin=margin)
@@ -233,6 +242,58 @@ def _starts(Q: np.ndarray, R: np.ndarray, t: np.ndarray, known: np.ndarray, f: i
     return out
 
 
+def _link_across(Q: np.ndarray, nxt: np.ndarray, *, max_gap: int, gate: float, ratio: float,
+                 margin: float, share: float = 0.8):
+    """Links across runs of empty frames (dropped frames): ``(src, dst)``
+    flat indices (``frame * K + slot``) from the last frame before each run
+    of at most ``max_gap`` frames to the first frame after it, or ``None``.
+
+    The head's motion over the run is found by rigid ICP of the frame before
+    onto the frame after, started from no motion, from the shift of the
+    centroid and from the motion of the frame pair before the run repeated
+    over it; the start that links most points wins, and its links are kept
+    only when at least ``share`` of the points of the smaller frame link
+    unambiguously (mutual nearest neighbours passing the ratio test, as
+    between neighbouring frames): a run across which the face changed too
+    much stays a break.
+    """
+    F, K = nxt.shape
+    n = (~np.isnan(Q[..., 0])).sum(1)
+    empty = n == 0
+    edges = np.flatnonzero(np.diff(empty.astype(np.int8)))
+    starts, stops = edges[empty[edges + 1]] + 1, edges[~empty[edges + 1]] + 1
+    after = np.searchsorted(stops, starts, side="right")
+    runs = [(int(s) - 1, int(stops[i])) for s, i in zip(starts, after)
+            if i < len(stops) and stops[i] - s <= max_gap and n[s - 1] >= 3 and n[stops[i]] >= 3]
+    if not runs:
+        return None
+    R, t, known = _pair_motion(Q, nxt)
+    src, dst = [], []
+    for a, b in runs:
+        tries = [(np.eye(3), np.zeros(3))]
+        ca, cb = np.nanmean(Q[a], axis=0), np.nanmean(Q[b], axis=0)
+        tries.append((np.eye(3), cb - ca))
+        if a >= 1 and known[a - 1]:
+            Rg, tg = np.eye(3), np.zeros(3)
+            for _ in range(b - a):
+                Rg, tg = R[a - 1] @ Rg, R[a - 1] @ tg + t[a - 1]
+            tries.append((Rg, tg))
+        best = None
+        for R0, t0 in tries:
+            Rf, tf = _icp_pair(Q[a], Q[b], R0, t0, gate=gate)
+            links = _links((Q[a] @ Rf.T + tf)[None], Q[b][None], gate=gate, ratio=ratio, margin=margin)[0]
+            if best is None or (links >= 0).sum() > (best >= 0).sum():
+                best = links
+        if (best >= 0).sum() < share * min(n[a], n[b]):
+            continue
+        k = np.flatnonzero(best >= 0)
+        src.append(a * K + k)
+        dst.append(b * K + best[k])
+    if not src:
+        return None
+    return np.concatenate(src), np.concatenate(dst)
+
+
 def _pair_motion(Q: np.ndarray, nxt: np.ndarray):
     """Rigid motion ``Q[f + 1] ~ R[f] Q[f] + t[f]`` of every frame pair from
     its links, and whether it is known (at least 3 links, 90 % of the points)."""
@@ -269,8 +330,10 @@ def _icp_pair(A: np.ndarray, B: np.ndarray, R: np.ndarray, t: np.ndarray, *, gat
     return R, t
 
 
-def _chain(nxt: np.ndarray, Q: np.ndarray, col: np.ndarray) -> Tracklets:
-    """Tracklets from frame-to-frame links ``nxt (F, K)`` on compact points."""
+def _chain(nxt: np.ndarray, Q: np.ndarray, col: np.ndarray, extra=None) -> Tracklets:
+    """Tracklets from frame-to-frame links ``nxt (F, K)`` on compact points,
+    and the links ``extra`` ((src, dst) flat indices ``frame * K + slot``)
+    across dropped frames."""
     F, K = col.shape
     seen = col >= 0
     flat = np.arange(F * K).reshape(F, K)
@@ -279,6 +342,8 @@ def _chain(nxt: np.ndarray, Q: np.ndarray, col: np.ndarray) -> Tracklets:
     src = flat[has]
     dst = (flat + K)[has] - np.arange(K)[np.nonzero(has)[1]] + nxt[has]
     pred[dst] = src
+    if extra is not None:
+        pred[extra[1]] = extra[0]
     root = _roots(np.where(pred >= 0, pred, np.arange(F * K)))
     sflat = flat[seen]
     return _build(root[sflat], sflat // K, col.reshape(-1)[sflat], Q.reshape(-1, 3)[sflat],
