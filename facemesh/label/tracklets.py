@@ -451,6 +451,10 @@ def _bridge(tr: Tracklets, *, max_gap: int, gate: float, reach: float, ratio: fl
     e_t = (tr.stop[t] - 1).astype(float)
     rival = np.minimum(_rival(t, s_u, d), _rival(u, -e_t, d))
     keep = np.flatnonzero(ok & (rival > need))
+    # one start per end and one end per start: an end that two overlapping
+    # starts both passed (the nearer one later) joins neither
+    keep = keep[(np.bincount(t[keep], minlength=tr.n)[t[keep]] == 1)
+                & (np.bincount(u[keep], minlength=tr.n)[u[keep]] == 1)]
     if not len(keep):
         return tr
     parent = np.arange(tr.n)
