@@ -59,6 +59,59 @@ def test_a_neighbour_coming_back_is_not_taken_for_a_hidden_marker():
     assert tr.stop[first_a] == 10
 
 
+def test_a_bridged_gap_joins_one_end_to_one_start():
+    """A marker hidden at frame 10; at frame 12 a point appears 3 mm from
+    where it was heading, at frame 15 another 0.4 mm from it, and both live
+    on.  The nearer later start passes the ratio test against the earlier one,
+    and the earlier has no earlier rival: joined to both, the tracklet would
+    hold two points a frame.  It joins neither."""
+    F = 30
+    far = np.array([[0.0, 0.04, 0], [0.04, 0.0, 0], [-0.04, 0.0, 0]])
+    pts = np.full((F, 6, 3), np.nan)
+    pts[:, 3:] = far
+    pts[:10, 0] = 0.0
+    pts[12:, 1] = [0.003, 0, 0]
+    pts[15:, 2] = [0.0004, 0, 0]
+    tr = link_tracklets(pts, compensate=False, contact=0.0)
+    same_frame = (tr.tracklet[1:] == tr.tracklet[:-1]) & (tr.frame[1:] == tr.frame[:-1])
+    assert not same_frame.any()
+    first = tr.tracklet[(tr.frame == 0) & (tr.column == 0)][0]
+    assert tr.stop[first] == 10
+
+
+def test_eyelids_keep_their_labels_after_a_blink_at_60_hz():
+    """upper, 60 Hz: in a blink the eyelids broke their tracklets, and gap
+    bridging joined the upper lid's end to both lids' starts; the lower lid's
+    label then sat on a tracklet holding both lids for the rest of the take."""
+    syn = synthesize("upper", frames=2000, rate=90.0, seed=50)
+    st = apply_stress("rate_60hz", syn, seed=0)
+    tr = link_tracklets(st.points)
+    assert not ((tr.tracklet[1:] == tr.tracklet[:-1]) & (tr.frame[1:] == tr.frame[:-1])).any()
+    res, f1 = _score(st, syn.template)
+    assert f1 >= 0.999 and res.confidence >= 0.5
+
+
+@pytest.mark.parametrize("layout", ["lower17", "upper"])
+def test_labels_carry_across_dropped_frames(layout):
+    """Runs of up to 12 frames with no points (dropped by the system): every
+    tracklet ends there.  Unlinked, the tracklets after the longest run were
+    labelled from the head pose carried stale over the rest of the take, one
+    marker along; linked across the run with the head's motion taken out,
+    they keep their labels."""
+    syn = synthesize(layout, frames=2000, rate=90.0, seed=50)
+    st = apply_stress("dropped_frames", syn, seed=0)
+    empty = ~np.isfinite(st.points).all(2).any(1)
+    runs = np.diff(np.r_[0, empty.astype(int), 0])
+    assert (np.flatnonzero(runs < 0) - np.flatnonzero(runs > 0)).max() > LabelOptions().bridge
+    tr = link_tracklets(st.points)
+    crossing = (tr.start < np.flatnonzero(empty).min()) & (tr.stop > np.flatnonzero(empty).max())
+    assert crossing.sum() >= 0.8 * syn.template.n_labels
+    res, f1 = _score(st, syn.template)
+    assert f1 >= 0.999 and res.confidence >= 0.5
+    _, f1_off = _score(st, syn.template, across=0)
+    assert f1_off < 0.99
+
+
 # ------------------------------------------------------------ the verdict
 def _rest(tpl, rng, noise=0.0015):
     return tpl.neutral + rng.normal(0, noise, tpl.neutral.shape)
