@@ -107,7 +107,7 @@ class LabelOptions:
     chunk_frames: int = 8192
     overlap: int = 300
     bridge: int = 10
-    across: int = 45
+    across: int = 20
     compensate: bool = True
     contact: float = 0.004
     robust_pose: bool = True

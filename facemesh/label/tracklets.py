@@ -81,7 +81,7 @@ def _compact(points: np.ndarray):
 
 
 def link_tracklets(points: np.ndarray, *, gate: float = 0.012, ratio: float = 2.0, margin: float = 0.0015,
-                   bridge: int = 10, compensate: bool = True, contact: float = 0.004, across: int = 45,
+                   bridge: int = 10, compensate: bool = True, contact: float = 0.004, across: int = 20,
                    chunk: int | None = None) -> Tracklets:
     """Link points into tracklets by unambiguous mutual nearest neighbours.
 
