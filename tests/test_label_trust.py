@@ -106,9 +106,39 @@ def test_labels_carry_across_dropped_frames(layout):
     tr = link_tracklets(st.points)
     crossing = (tr.start < np.flatnonzero(empty).min()) & (tr.stop > np.flatnonzero(empty).max())
     assert crossing.sum() >= 0.8 * syn.template.n_labels
+    res, f1 = _score(st, syn.template, breaks=False)      # the linking alone
+    assert f1 >= 0.999 and res.confidence >= 0.5
+    _, f1_off = _score(st, syn.template, across=0, breaks=False)
+    assert f1_off < 0.99
+
+
+@pytest.mark.parametrize("layout", ["lower17", "upper"])
+def test_the_template_is_registered_again_after_a_break(layout):
+    """Dropped frames the linker does not cross (``across=0`` here; runs
+    longer than ``across`` in a take): no labelled tracklet reaches the
+    frames after the longest run, and the labeller's predictions there,
+    from a head pose carried over the break, put a chain of labels one
+    marker along for the rest of the take.  Registering the template again
+    after the break gives them back."""
+    syn = synthesize(layout, frames=2000, rate=90.0, seed=50)
+    st = apply_stress("dropped_frames", syn, seed=0)
+    res, f1 = _score(st, syn.template, across=0)
+    assert f1 >= 0.999 and res.confidence >= 0.5
+    _, f1_off = _score(st, syn.template, across=0, breaks=False)
+    assert f1_off < 0.99
+
+
+def test_labels_come_back_after_two_thirds_of_a_second_of_dropped_frames():
+    """Three runs of 60 dropped frames (longer than the linker crosses):
+    without registering again after each, the face is lost or shifted after
+    them."""
+    from facemesh.synthetic.faults import drop_frames
+
+    syn = synthesize("upper", frames=2000, rate=90.0, seed=50)
+    st = apply_stress(lambda p, t, rng: drop_frames(p, t, rng, count=3, length=(60, 60)), syn, seed=0)
     res, f1 = _score(st, syn.template)
     assert f1 >= 0.999 and res.confidence >= 0.5
-    _, f1_off = _score(st, syn.template, across=0)
+    _, f1_off = _score(st, syn.template, breaks=False)
     assert f1_off < 0.99
 
 

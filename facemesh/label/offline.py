@@ -37,6 +37,7 @@ from facemesh.label._hindsight import Refined, refine
 from facemesh.label._seeding import (
     Seed,
     agreement,
+    frame_points,
     merge_labels,
     register_seeds,
     reseed,
@@ -159,6 +160,8 @@ def _correct(run: "_Run", res: Refined) -> Refined:
     """Check the labelling against the take's rest shape and refine again
     where that finds a better one; keep the result when it fits better.
 
+    0. :func:`_check_breaks`: the template registered again after each
+       break in the tracklets.
     1. :func:`~facemesh.label._verdict.rest_search`: labels moved between
        the markers' rest positions (an extra marker or a ghost that took a
        label from the seeds on; a chain of labels around a missing marker),
@@ -169,6 +172,8 @@ def _correct(run: "_Run", res: Refined) -> Refined:
        part of the take), judged by the share of misplaced points.
     """
     tpl = run.template
+    if run.opts.breaks:
+        res = _check_breaks(run, res)
     seen = _seen_labels(res, tpl.n_labels)
     proposal = rest_search(res, tpl, seen, min_length=int(run.capture.rate))
     if proposal is not None:
@@ -187,6 +192,58 @@ def _correct(run: "_Run", res: Refined) -> Refined:
         if not after < before:
             break
         res = new
+    return res
+
+
+def breaks(res: Refined, *, min_length: int) -> list[tuple[int, int]]:
+    """Segments ``(start, stop)`` of frames that no labelled tracklet joins
+    to the frames before them (every tracklet ended: frames dropped for
+    longer than the linker crosses, the face gone from the view), each at
+    least ``min_length`` frames long.  Their labels came from the labeller's
+    predictions alone, with the head pose carried over the break."""
+    tr = res.tracklets
+    F = len(tr.compact)
+    held = np.flatnonzero(res.tlabel >= 0)
+    has = np.zeros(F, bool)
+    lab = res.tlabel[tr.tracklet]
+    has[tr.frame[lab >= 0]] = True
+    # cover[f]: labelled tracklets with points before frame f and at or after it
+    diff = np.zeros(F + 1, np.int64)
+    np.add.at(diff, tr.start[held] + 1, 1)
+    np.add.at(diff, tr.stop[held], -1)
+    cover = np.cumsum(diff)[:F]
+    starts = np.flatnonzero(has & (cover == 0) & (np.cumsum(has) > 1))
+    starts = starts[np.r_[True, np.diff(starts) > 1]] if len(starts) else starts
+    stops = np.r_[starts[1:], F]
+    return [(int(a), int(b)) for a, b in zip(starts, stops) if b - a >= min_length]
+
+
+def _check_breaks(run: "_Run", res: Refined, *, most: int = 4) -> Refined:
+    """Register the template again after each break (:func:`breaks`) and
+    refine from its labels where they differ from the labelling's; keep
+    the refinement when the whole take supports it better
+    (:func:`~facemesh.label._verdict.take_cost`: the rest shape's misfit to
+    the template, and the points left without a label).  Across a break the
+    labeller's predictions come from a head pose carried over from before
+    it, and can put every label after it one marker along."""
+    tpl, rate = run.template, run.capture.rate
+    segments = sorted(breaks(res, min_length=int(rate)), key=lambda ab: ab[0] - ab[1])[:most]
+    for a, b in segments:
+        tr = res.tracklets
+        points = np.bincount(tr.frame, weights=(tr.length[tr.tracklet] >= 10), minlength=len(tr.compact))
+        g = a + int(np.argmax(points[a : min(a + int(rate), b)]))
+        cleared = res.tlabel.copy()
+        cleared[(tr.start >= a) & (tr.stop <= b)] = -1
+        proposal = reseed(tr, cleared, tpl, g, near=run.orientation(res, g))
+        if proposal is None:
+            continue
+        idx, _ = frame_points(tr, g)
+        through = np.unique(tr.tracklet[idx])
+        if np.array_equal(proposal[through], res.tlabel[through]):
+            continue
+        new = refine(tr, proposal, res.reference, tpl, rate=rate, options=run.opts)
+        if take_cost(new, tpl) < take_cost(res, tpl):
+            res = new
     return res
 
 

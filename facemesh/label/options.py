@@ -86,6 +86,11 @@ class LabelOptions:
         Give a label to a long-lived unlabelled point that fits it clearly
         better than the label's marker, by where the other labels and the
         face's symmetry put it (an extra marker took the label).
+    breaks : bool
+        Register again after each break (a frame that no labelled tracklet
+        reaches from before it: frames dropped for longer than ``across``,
+        the face gone from the view) and keep the labels that follow when the
+        whole take supports them better.
     reseed : int
         Register again, at most this many times per window, where most points
         went unlabelled (the face left the view and came back).
@@ -115,6 +120,7 @@ class LabelOptions:
     swap_split: bool = True
     contest: bool = True
     correct: bool = True
+    breaks: bool = True
     reseed: int = 4
 
     def __post_init__(self):
