@@ -142,6 +142,17 @@ def test_labels_come_back_after_two_thirds_of_a_second_of_dropped_frames():
     assert f1_off < 0.99
 
 
+def test_a_face_that_left_the_view_is_found_again_however_it_comes_back():
+    """dense60: the face leaves the view and comes back; registering where it
+    came back within 90 degrees of the pose last seen finds no credible fit
+    (4 mm rms, the gate 3.9 mm), so the whole face after it went unlabelled
+    (F1 0.74); registering there without that limit finds it."""
+    syn = synthesize("dense60", frames=2000, rate=90.0, seed=50)
+    st = apply_stress("leave_and_return", syn, seed=0)
+    res, f1 = _score(st, syn.template)
+    assert f1 >= 0.999 and res.confidence >= 0.5
+
+
 # ------------------------------------------------------------ the verdict
 def _rest(tpl, rng, noise=0.0015):
     return tpl.neutral + rng.normal(0, noise, tpl.neutral.shape)

@@ -145,7 +145,11 @@ def _refine_and_reseed(run: "_Run", tr: Tracklets, tlabel: np.ndarray) -> Refine
         if f is None:
             break
         tried.append(f)
-        new = reseed(res.tracklets, res.tlabel, run.template, f, near=run.orientation(res, f))
+        near = run.orientation(res, f)
+        new = reseed(res.tracklets, res.tlabel, run.template, f, near=near)
+        if new is None and near is not None:
+            # the face may come back turned further than the pose last seen allows
+            new = reseed(res.tracklets, res.tlabel, run.template, f)
         if new is not None:
             res = refine(res.tracklets, new, res.reference, run.template, rate=run.capture.rate,
                          options=run.opts)
