@@ -59,6 +59,11 @@ class LabelOptions:
     bridge : int
         Close gaps of up to this many frames in a tracklet where the
         continuation is unambiguous (0: never).
+    across : int
+        Link tracklets across runs of up to this many dropped frames (frames
+        with no points at all), with the head's motion over the run taken out,
+        where most points link unambiguously (0: never; see
+        :func:`facemesh.label.tracklets.link_tracklets`).
     compensate : bool
         Link again, with the head's motion taken out, where fast motion broke
         the links (a head shake, a face sliding out of view).
@@ -81,6 +86,11 @@ class LabelOptions:
         Give a label to a long-lived unlabelled point that fits it clearly
         better than the label's marker, by where the other labels and the
         face's symmetry put it (an extra marker took the label).
+    breaks : bool
+        Register again after each break (a frame that no labelled tracklet
+        reaches from before it: frames dropped for longer than ``across``,
+        the face gone from the view) and keep the labels that follow when the
+        whole take supports them better.
     reseed : int
         Register again, at most this many times per window, where most points
         went unlabelled (the face left the view and came back).
@@ -102,6 +112,7 @@ class LabelOptions:
     chunk_frames: int = 8192
     overlap: int = 300
     bridge: int = 10
+    across: int = 20
     compensate: bool = True
     contact: float = 0.004
     robust_pose: bool = True
@@ -109,6 +120,7 @@ class LabelOptions:
     swap_split: bool = True
     contest: bool = True
     correct: bool = True
+    breaks: bool = True
     reseed: int = 4
 
     def __post_init__(self):
