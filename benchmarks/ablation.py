@@ -43,6 +43,7 @@ SWITCHES = {
     "several seeds": dict(seeds=1),
     "motion-compensated linking": dict(compensate=False),
     "gap bridging": dict(bridge=0),
+    "linking across dropped frames": dict(across=0),
     "cuts where two points touch": dict(contact=0.0),
     "robust head pose": dict(robust_pose=False),
     "anchored predictions": dict(anchor=False),
@@ -54,13 +55,15 @@ SWITCHES = {
     "handover to a replaced marker": dict(handover=0.0),
     "correction by the rest shape": dict(correct=False),
     "registering again where the face came back": dict(reseed=0),
+    "registering again after a break": dict(breaks=False),
 }
 
 REAL_KINDS = ("occlusion_ghosts", "extra_markers", "fall_off_replaced", "head_shake", "leave_and_return",
-              "lip_merge", "turn_away")
+              "lip_merge", "turn_away", "dropped_frames")
 SYNTHETIC = (("min10", "head_shake"), ("lower17", "occlusion_ghosts"), ("full41", "occlusion_ghosts"),
              ("full41", "leave_and_return"), ("dense60", "occlusion_ghosts"), ("dense105", "extra_markers"),
-             ("face19", "fall_off_replaced"), ("face14", "extra_markers"))
+             ("face19", "fall_off_replaced"), ("face14", "extra_markers"), ("lower17", "dropped_frames"),
+             ("upper", "dropped_frames"))
 
 
 def takes(quick: bool):
