@@ -77,7 +77,7 @@ def takes(quick: bool):
             data = load_take(DATA / f"{take}.csv", DATA / "labels" / f"{take}.json", labels=tpl.labels)
             for kind in REAL_KINDS[: 3 if quick else None]:
                 out.append((f"{take}/{kind}", apply_stress(kind, data, seed=1), tpl))
-    for layout, kind in SYNTHETIC[: 4 if quick else None]:
+    for layout, kind in (SYNTHETIC[:4] + SYNTHETIC[-2:] if quick else SYNTHETIC):
         syn = synthesize(layout, frames=1800, rate=60.0, seed=201)
         out.append((f"{layout}/{kind}", apply_stress(kind, syn, seed=1), syn.template))
     return out
