@@ -389,17 +389,27 @@ def _coarse(src: np.ndarray, pts: np.ndarray, *, radius: float, gate: float, max
         cos = (np.einsum("sij,ij->s", R0, near) - 1) / 2
         R0 = R0[cos >= np.cos(np.radians(max_angle))]
     S = len(R0)
-    R, t, s = R0, np.broadcast_to(c, (S, 3)).copy(), np.full(S, s0)
+    R, t, s = R0.copy(), np.broadcast_to(c, (S, 3)).copy(), np.full(S, s0)
     coarse_gate = 2.0 * gate
+    # a start whose pairs and weights repeat has reached its fixed point (the
+    # same fit again): only the others are iterated
+    live = np.arange(S)
+    last_j = last_w = None
     for _ in range(COARSE_ITERATIONS):
-        fitted = s[:, None, None] * np.einsum("sij,nj->sni", R, src) + t[:, None]
+        fitted = s[live, None, None] * np.einsum("sij,nj->sni", R[live], src) + t[live, None]
         d2 = pairwise_sq(fitted, pts[None])  # (S, N, K)
         j = d2.argmin(2)
         dmin = np.sqrt(np.take_along_axis(d2, j[..., None], 2)[..., 0])
         w = (dmin < coarse_gate).astype(float)
-        R, t, s = similarity_fit_batch(src, pts[j], w)
+        if last_j is not None:
+            moving = ~((j == last_j).all(1) & (w == last_w).all(1))
+            live, j, w = live[moving], j[moving], w[moving]
+            if not len(live):
+                break
+        R[live], t[live], s[live] = similarity_fit_batch(src, pts[j], w)
         bad = w.sum(1) < 3
-        R[bad], t[bad], s[bad] = R0[bad], c, s0
+        R[live[bad]], t[live[bad]], s[live[bad]] = R0[live[bad]], c, s0
+        last_j, last_w = j, w
     fitted = s[:, None, None] * np.einsum("sij,nj->sni", R, src) + t[:, None]
     d2 = pairwise_sq(fitted, pts[None])
     cost = np.minimum(d2.min(2), coarse_gate**2).sum(1)

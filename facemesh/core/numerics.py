@@ -45,7 +45,55 @@ def similarity_fit_batch(source, target, weights=None, *, scale: bool = True):
     R : (B, 3, 3) float, det = +1
     t : (B, 3) float
     s : (B,) float
+
+    Notes
+    -----
+    The rotation is the orthogonal polar factor of the weighted
+    cross-covariance, by Newton's iteration (:func:`_polar_rotation`), which
+    costs a fifth of LAPACK's batched SVD; the SVD of [1]_ takes few
+    batches, and those near a reflection or a rank loss.
     """
+    target = np.asarray(target, float)
+    source = np.asarray(source, float)
+    B, N, _ = target.shape
+    if B < 64:  # few batches: LAPACK's SVD costs less than the iteration's overhead
+        return _umeyama_svd(source, target, weights, scale)
+    if source.ndim == 3 and source.shape[0] == 1:
+        source = source[0]
+    shared = source.ndim == 2  # one source for every batch
+    ok_t = _finite_rows(target)
+    ok_s = _finite_rows(source)
+    w = np.ones((B, N)) if weights is None else np.asarray(weights, float)
+    w = np.where(ok_s & ok_t, w, 0.0)
+    src = np.where(ok_s[..., None], source, 0.0)
+    dst = np.where(ok_t[..., None], target, 0.0)
+    W = np.maximum(w.sum(1), 1e-300)
+    wd = w[:, :, None] * dst
+    mu_d = wd.sum(1) / W[:, None]
+    if shared:  # centred on the source's own mean, so the moments keep their precision
+        c = src[ok_s].mean(0) if ok_s.any() else np.zeros(3)
+        A = src - c
+        mu_a = (w @ A) / W[:, None]
+        cov = (np.swapaxes(wd, 1, 2) @ A) / W[:, None, None] - mu_d[:, :, None] * mu_a[:, None, :]
+        var = (w @ (A * A).sum(1)) / W - (mu_a * mu_a).sum(1) if scale else None
+        mu_s = mu_a + c
+    else:
+        mu_s = (w[:, :, None] * src).sum(1) / W[:, None]
+        A = src - mu_s[:, None]
+        cov = np.swapaxes((dst - mu_d[:, None]) * w[:, :, None], 1, 2) @ A / W[:, None, None]
+        var = (w * (A * A).sum(-1)).sum(1) / W if scale else None
+    R, rest = _polar_rotation(cov)
+    s = np.einsum("bij,bij->b", R, cov) / np.maximum(var, 1e-300) if scale else np.ones(B)
+    t = mu_d - s[:, None] * np.einsum("bij,bj->bi", R, mu_s)
+    if len(rest):  # near a reflection or a rank loss: the SVD, on the same terms as ever
+        src_r = source if shared else source[rest]
+        w_r = None if weights is None else np.broadcast_to(np.asarray(weights, float), (B, N))[rest]
+        R[rest], t[rest], s[rest] = _umeyama_svd(src_r, target[rest], w_r, scale)
+    return R, t, s
+
+
+def _umeyama_svd(source, target, weights, scale: bool):
+    """:func:`similarity_fit_batch` by the SVD of [1]_, batch by batch."""
     target = np.asarray(target, float)
     source = np.broadcast_to(np.asarray(source, float), target.shape)
     B, N, _ = target.shape
@@ -73,6 +121,57 @@ def similarity_fit_batch(source, target, weights=None, *, scale: bool = True):
         s = np.ones(B)
     t = mu_d - s[:, None] * (R @ mu_s[:, :, None])[:, :, 0]
     return R, t, s
+
+
+def _finite_rows(a: np.ndarray) -> np.ndarray:
+    """``isfinite(a).all(-1)`` for ``(..., 3)`` arrays, without the slow reduction."""
+    return np.isfinite(a[..., 0]) & np.isfinite(a[..., 1]) & np.isfinite(a[..., 2])
+
+
+def _polar_rotation(M: np.ndarray, *, iterations: int = 12):
+    """Proper rotations ``R`` maximising ``trace(R^T M)`` of ``M (B, 3, 3)`` (Kabsch).
+
+    Where ``det M > 0`` that is the orthogonal polar factor of ``M``, found by
+    the scaled Newton iteration ``X <- (g X + X^-T / g) / 2`` (Higham), on the
+    nine entries as ``(B,)`` arrays; the batches with ``det M <= 0`` (a
+    reflection is nearest) or not converged are left to the caller.
+
+    Returns
+    -------
+    R : (B, 3, 3) float
+        Undefined at the batches ``rest``.
+    rest : (r,) int
+    """
+    B = len(M)
+    R = np.empty((B, 3, 3))
+    X = M.reshape(B, 9).T.copy()                 # (9, B)
+    scale = np.sqrt((X * X).sum(0))
+    ok = np.isfinite(scale) & (scale > 0)
+    X[:, ok] /= scale[ok]
+    a, b, c, d, e, f, g, h, i = X
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    ok &= det > 1e-12                              # well away from a reflection or a rank loss
+    idx = np.flatnonzero(ok)
+    X = X[:, idx]
+    done = np.zeros(len(idx), bool)
+    for k in range(iterations):
+        a, b, c, d, e, f, g, h, i = X
+        C = np.array([e * i - f * h, f * g - d * i, d * h - e * g,
+                      c * h - b * i, a * i - c * g, b * g - a * h,
+                      b * f - c * e, c * d - a * f, a * e - b * d])   # cofactors: X^-T = C / det
+        det = a * C[0] + b * C[1] + c * C[2]
+        C /= det
+        gam = np.sqrt(np.sqrt((C * C).sum(0) / (X * X).sum(0)))
+        Xn = 0.5 * (gam * X + C / gam)
+        step = np.abs(Xn - X).max(0)
+        X = Xn
+        if k and done.all():   # one more step after every batch came within 1e-10: quadratic, so at rounding
+            break
+        done = step < 1e-10
+    R[idx] = X.T.reshape(-1, 3, 3)
+    R[~ok] = np.eye(3)
+    rest = np.sort(np.r_[np.flatnonzero(~ok), idx[~done]])
+    return R, rest
 
 
 def pairwise_sq(A: np.ndarray, B: np.ndarray, *, dtype=np.float64) -> np.ndarray:
