@@ -276,18 +276,30 @@ def nearest_valid(valid: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    valid : (F,) bool
-        At least one True.
+    valid : (F,) or (F, N) bool
+        At least one True; or, for ``(F, N)``, column by column, a column
+        with no True giving every frame itself.
 
     Returns
     -------
-    (F,) int
+    (F,) or (F, N) int
 
     Examples
     --------
     >>> nearest_valid(np.array([False, True, False, False, True]))
     array([1, 1, 1, 4, 4])
+    >>> nearest_valid(np.array([[0, 0], [1, 0], [0, 0]], bool)).T
+    array([[1, 1, 1],
+           [0, 1, 2]])
     """
+    if valid.ndim == 2:
+        F = len(valid)
+        frames = np.arange(F)[:, None]
+        prev = np.maximum.accumulate(np.where(valid, frames, -1), axis=0)
+        nxt = np.minimum.accumulate(np.where(valid, frames, F)[::-1], axis=0)[::-1]
+        later = (nxt < F) & ((prev < 0) | (nxt - frames <= frames - prev))
+        near = np.where(later, nxt, prev)
+        return np.where(near < 0, frames, near)
     idx = np.flatnonzero(valid)
     frames = np.arange(len(valid))
     pos = np.searchsorted(idx, frames).clip(0, len(idx) - 1)

@@ -31,7 +31,7 @@ def labelled_positions(tr: Tracklets, tlabel: np.ndarray, F: int, N: int) -> np.
     out = np.full((F, N, 3), np.nan)
     lab = tlabel[tr.tracklet]
     ok = lab >= 0
-    out[tr.frame[ok], lab[ok]] = tr.position[ok]
+    out.reshape(F * N, 3)[tr.frame[ok] * N + lab[ok]] = tr.position[ok]
     return out
 
 
@@ -143,20 +143,17 @@ def anchored(H: np.ndarray, P: np.ndarray, *, tau: float) -> np.ndarray:
     frames is expected back where it was, corrected by how the others moved.
     """
     F, N, _ = H.shape
-    out = P.copy()
-    seen = ~np.isnan(H).any(2)
-    frames = np.arange(F)
-    for l in range(N):
-        idx = np.flatnonzero(seen[:, l])
-        if len(idx) == 0 or len(idx) == F:
-            continue
-        near = nearest_valid(seen[:, l])
-        gap = np.abs(near - frames)
-        w = np.exp(-gap / tau)[:, None]
-        miss = ~seen[:, l]
-        bias = H[near, l] - P[near, l]
-        out[miss, l] = P[miss, l] + (w * bias)[miss]
-    return out
+    seen = ~(np.isnan(H[..., 0]) | np.isnan(H[..., 1]) | np.isnan(H[..., 2]))
+    count = seen.sum(0)
+    miss = ~seen & ((count > 0) & (count < F))[None, :]      # labels seen in some frames only
+    if not miss.any():
+        return P.copy()
+    near = nearest_valid(seen)
+    gap = np.abs(near - np.arange(F)[:, None])
+    w = np.exp(-gap / tau)[..., None]
+    cols = np.arange(N)[None, :]
+    bias = H[near, cols] - P[near, cols]
+    return np.where(miss[..., None], P + w * bias, P)
 
 
 def own_distances(tr: Tracklets, pred: np.ndarray, lab: np.ndarray) -> np.ndarray:
@@ -164,8 +161,15 @@ def own_distances(tr: Tracklets, pred: np.ndarray, lab: np.ndarray) -> np.ndarra
     prediction in its frame; inf for unlabelled points."""
     out = np.full(len(lab), np.inf, dtype=np.float32)
     idx = np.flatnonzero(lab >= 0)
-    out[idx] = np.linalg.norm(tr.position[idx] - pred[tr.frame[idx], lab[idx]], axis=1)
+    F, N, _ = pred.shape
+    out[idx] = _norms(tr.position[idx] - pred.reshape(F * N, 3)[tr.frame[idx] * N + lab[idx]])
     return out
+
+
+def _norms(v: np.ndarray) -> np.ndarray:
+    """Row norms of ``(n, 3)`` vectors, as ``np.linalg.norm(v, axis=1)`` (same sums)."""
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    return np.sqrt(x * x + y * y + z * z)
 
 
 def full_rows(tr: Tracklets, pred: np.ndarray, rows: np.ndarray, *, block: int = 16384) -> np.ndarray:
@@ -183,7 +187,8 @@ def full_rows(tr: Tracklets, pred: np.ndarray, rows: np.ndarray, *, block: int =
 
 def pair_distances(tr: Tracklets, pred: np.ndarray, points: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """(Q,) float32 distance of each point from the given label's prediction."""
-    d = np.linalg.norm(tr.position[points] - pred[tr.frame[points], labels], axis=1)
+    F, N, _ = pred.shape
+    d = _norms(tr.position[points] - pred.reshape(F * N, 3)[tr.frame[points] * N + labels])
     return np.where(np.isnan(d), np.inf, d).astype(np.float32)
 
 
