@@ -36,6 +36,7 @@ __all__ = [
     "IcpResult",
     "Registration",
     "register",
+    "register_frames",
     "start_rotations",
 ]
 
@@ -320,32 +321,92 @@ def register(
     RegistrationError
         When too few points are given or no fit is credible.
     """
+    return next(register_frames(template, [points], gate=gate, nonrigid=nonrigid, min_fraction=min_fraction,
+                                max_rms=max_rms, n_refine=n_refine, max_refine=max_refine, near=near,
+                                max_angle=max_angle, raise_errors=True))
+
+
+def register_frames(template, frames, *, gate: float | None = None, nonrigid: bool = True,
+                    min_fraction: float = 0.6, max_rms: float | None = None, n_refine: int = 4,
+                    max_refine: int = 12, near: np.ndarray | None = None, max_angle: float = 90.0,
+                    raise_errors: bool = False):
+    """Register a template on several frames: :func:`register` on each, with
+    the coarse search of every frame vectorised together (one pass of array
+    operations instead of one per frame).
+
+    Parameters
+    ----------
+    template : Template or str
+    frames : sequence of (K, 3) float
+        The frames' points, as for :func:`register`.
+    raise_errors : bool
+        Raise a frame's :class:`~facemesh.errors.RegistrationError` rather
+        than yield it.
+    gate, nonrigid, min_fraction, max_rms, n_refine, max_refine, near, max_angle
+        As for :func:`register`.
+
+    Yields
+    ------
+    Registration or RegistrationError
+        One per frame, in order; each frame's refinement runs only when its
+        item is asked for, so a caller that stops early pays for the coarse
+        search alone.
+
+    Examples
+    --------
+    >>> from facemesh.template import load_template
+    >>> tpl = load_template("face19")
+    >>> regs = list(register_frames(tpl, [tpl.neutral, tpl.neutral[::-1] + 0.1]))
+    >>> [int(r.n_assigned) for r in regs]
+    [19, 19]
+    """
     tpl = load_template(template)
-    pts = as_points(points, "points", ndim=2)
-    valid = np.flatnonzero(np.isfinite(pts).all(1))
-    pts = pts[valid]
     src = tpl.neutral - tpl.neutral.mean(0)
-    N, K = len(src), len(pts)
-    need = max(4, int(np.ceil(min_fraction * min(N, K))))
-    if K < 4:
-        raise RegistrationError(f"need at least 4 points to register template {tpl.name!r}; got {K}")
+    N = len(src)
     radius = float(np.sqrt((src**2).sum(1).mean()))
     gate = GATE_FRACTION * radius if gate is None else float(gate)
     max_rms = MAX_RMS_FRACTION * radius if max_rms is None else float(max_rms)
-    starts = _coarse(src, pts, radius=radius, gate=gate, max_starts=max_refine, near=near, max_angle=max_angle)
-    fits = _refine_starts(src, pts, starts, radius=radius, gate=gate, nonrigid=nonrigid, n_refine=n_refine)
+    clouds, problems = [], []
+    for points in frames:
+        pts = as_points(points, "points", ndim=2)
+        valid = np.flatnonzero(np.isfinite(pts).all(1))
+        clouds.append((pts[valid], valid))
+        K = len(valid)
+        problems.append(None if K >= 4 else
+                        f"need at least 4 points to register template {tpl.name!r}; got {K}")
+    usable = [k for k, p in enumerate(problems) if p is None]
+    starts = dict(zip(usable, _coarse(src, [clouds[k][0] for k in usable], radius=radius, gate=gate,
+                                      max_starts=max_refine, near=near, max_angle=max_angle)))
+    for k, (pts, valid) in enumerate(clouds):
+        problem = problems[k]
+        if problem is None:
+            fits = _refine_starts(src, pts, starts[k], radius=radius, gate=gate, nonrigid=nonrigid,
+                                  n_refine=n_refine)
+            problem, result = _verdict(tpl, fits, pts, valid, gate=gate, max_rms=max_rms,
+                                       min_fraction=min_fraction, near=near, max_angle=max_angle)
+        if problem is None:
+            yield result
+        elif raise_errors:
+            raise RegistrationError(problem)
+        else:
+            yield RegistrationError(problem)
+
+
+def _verdict(tpl, fits: list, pts, valid, *, gate: float, max_rms: float, min_fraction: float, near,
+             max_angle: float):
+    """(problem, None) when no fit of a frame is credible, else (None, Registration)."""
+    N, K = tpl.n_labels, len(pts)
+    need = max(4, int(np.ceil(min_fraction * min(N, K))))
     if near is not None:
         fits = [f for f in fits if _angle(f.transform.rotation, near) <= max_angle]
     if not fits:
-        raise RegistrationError(f"no credible fit of template {tpl.name!r} to {K} points")
+        return f"no credible fit of template {tpl.name!r} to {K} points", None
     best = fits[0]
     n_ok = int((best.assignment >= 0).sum())
     if n_ok < need or not best.rms <= max_rms:
-        raise RegistrationError(
-            f"no credible fit of template {tpl.name!r}: best fit assigns {n_ok} of {N} labels "
-            f"to {K} points with {best.rms * 1000:.1f} mm RMS (needs {need} within {max_rms * 1000:.1f} mm)"
-        )
-    return _registration(tpl, best, fits, pts, valid, gate)
+        return (f"no credible fit of template {tpl.name!r}: best fit assigns {n_ok} of {N} labels "
+                f"to {K} points with {best.rms * 1000:.1f} mm RMS (needs {need} within {max_rms * 1000:.1f} mm)"), None
+    return None, _registration(tpl, best, fits, pts, valid, gate)
 
 
 @dataclass(frozen=True)
@@ -376,28 +437,37 @@ def _angle(R1: np.ndarray, R2: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip((np.trace(R1 @ R2.T) - 1) / 2, -1.0, 1.0))))
 
 
-def _coarse(src: np.ndarray, pts: np.ndarray, *, radius: float, gate: float, max_starts: int,
+def _coarse(src: np.ndarray, clouds: list, *, radius: float, gate: float, max_starts: int,
             near: np.ndarray | None = None, max_angle: float = 180.0) -> list:
     """All starting rotations at once (nearest-neighbour ICP with a wide gate,
-    vectorised), then the best distinct solutions (rotations more than 25
-    degrees apart), best first, as :class:`Similarity`; only starts within
+    vectorised over the starts of every cloud of ``clouds``), then each
+    cloud's best distinct solutions (rotations more than 25 degrees apart),
+    best first, as lists of :class:`Similarity`; only starts within
     ``max_angle`` of ``near`` when it is given."""
-    c, spread = robust_centre(pts)
-    s0 = spread / radius
     R0 = start_rotations()
     if near is not None:
         cos = (np.einsum("sij,ij->s", R0, near) - 1) / 2
         R0 = R0[cos >= np.cos(np.radians(max_angle))]
-    S = len(R0)
-    R, t, s = R0.copy(), np.broadcast_to(c, (S, 3)).copy(), np.full(S, s0)
+    S, C = len(R0), len(clouds)
+    if not C:
+        return []
+    centre, spread = zip(*(robust_centre(p) for p in clouds))
+    s0 = np.array(spread) / radius
+    P = np.full((C, max(len(p) for p in clouds), 3), np.nan)   # the clouds, NaN-padded
+    for k, p in enumerate(clouds):
+        P[k, : len(p)] = p
+    cloud = np.repeat(np.arange(C), S)                        # every start's cloud
+    R0 = np.tile(R0, (C, 1, 1))
+    c0, s0 = np.array(centre)[cloud], s0[cloud]
+    R, t, s = R0.copy(), c0.copy(), s0.copy()
     coarse_gate = 2.0 * gate
     # a start whose pairs and weights repeat has reached its fixed point (the
     # same fit again): only the others are iterated
-    live = np.arange(S)
+    live = np.arange(S * C)
     last_j = last_w = None
     for _ in range(COARSE_ITERATIONS):
         fitted = s[live, None, None] * np.einsum("sij,nj->sni", R[live], src) + t[live, None]
-        d2 = pairwise_sq(fitted, pts[None])  # (S, N, K)
+        d2 = pairwise_sq(fitted, P[cloud[live]])  # (S, N, K)
         j = d2.argmin(2)
         dmin = np.sqrt(np.take_along_axis(d2, j[..., None], 2)[..., 0])
         w = (dmin < coarse_gate).astype(float)
@@ -406,22 +476,29 @@ def _coarse(src: np.ndarray, pts: np.ndarray, *, radius: float, gate: float, max
             live, j, w = live[moving], j[moving], w[moving]
             if not len(live):
                 break
-        R[live], t[live], s[live] = similarity_fit_batch(src, pts[j], w)
-        bad = w.sum(1) < 3
-        R[live[bad]], t[live[bad]], s[live[bad]] = R0[live[bad]], c, s0
+        R[live], t[live], s[live] = similarity_fit_batch(src, P[cloud[live, None], j], w)
+        bad = live[w.sum(1) < 3]
+        R[bad], t[bad], s[bad] = R0[bad], c0[bad], s0[bad]
         last_j, last_w = j, w
     fitted = s[:, None, None] * np.einsum("sij,nj->sni", R, src) + t[:, None]
-    d2 = pairwise_sq(fitted, pts[None])
+    d2 = pairwise_sq(fitted, P[cloud])
     cost = np.minimum(d2.min(2), coarse_gate**2).sum(1)
     cost[~((s > 0.3 * s0) & (s < 3 * s0))] = np.inf  # an implausible size
     min_trace = 1 + 2 * np.cos(np.radians(DISTINCT_DEGREES))  # trace(Ri Rk^T) = 1 + 2 cos(angle)
-    chosen = []
-    for i in np.argsort(cost):
-        if not np.isfinite(cost[i]) or len(chosen) >= max_starts:
-            break
-        if not chosen or (np.einsum("ij,kij->k", R[i], R[chosen]) < min_trace).all():
-            chosen.append(i)
-    return [Similarity(R[i], t[i], float(s[i])) for i in chosen]
+    out = []
+    for k in range(C):
+        rows = np.arange(k * S, (k + 1) * S)
+        order = rows[np.argsort(cost[rows])]
+        order = order[np.isfinite(cost[order])]
+        apart = np.einsum("aij,bij->ab", R[order], R[order]) < min_trace   # (a, b) more than 25 deg apart
+        chosen = []
+        for a in range(len(order)):
+            if len(chosen) >= max_starts:
+                break
+            if apart[a, chosen].all():
+                chosen.append(a)
+        out.append([Similarity(R[i], t[i], float(s[i])) for i in order[chosen]])
+    return out
 
 
 def _refine_starts(src, pts, starts, *, radius: float, gate: float, nonrigid: bool, n_refine: int) -> list:

@@ -257,7 +257,7 @@ class ShapeModel:
             Predictions; frames with no seen marker get the mean shape.
         """
         F, N, _ = shapes.shape
-        seen = ~np.isnan(shapes).any(2)
+        seen = ~(np.isnan(shapes[..., 0]) | np.isnan(shapes[..., 1]) | np.isnan(shapes[..., 2]))
         mean = self.mean.reshape(N, 3)
         k = self.U.shape[1]
         if k == 0 or F == 0:
@@ -279,6 +279,7 @@ class ShapeModel:
         Hii = (Minv.reshape(-1, k * k) @ W.T).reshape(-1, N, 3, 3)
         inv = _inv3(np.eye(3) - Hii)
         e = d - (pred - mean)                                          # residuals of seen labels
-        e_loo = (inv[inverse] * e[..., None, :]).sum(-1)
+        A = inv[inverse]                                               # (F, N, 3, 3)
+        e_loo = A[..., 0] * e[..., None, 0] + A[..., 1] * e[..., None, 1] + A[..., 2] * e[..., None, 2]
         loo = np.where(seen[..., None], shapes - e_loo, pred)
-        return np.where(keys[inverse].any(1)[:, None, None], loo, mean)
+        return np.where(keys.any(1)[inverse][:, None, None], loo, mean)

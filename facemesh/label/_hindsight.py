@@ -167,8 +167,9 @@ def own_distances(tr: Tracklets, pred: np.ndarray, lab: np.ndarray) -> np.ndarra
 
 
 def _norms(v: np.ndarray) -> np.ndarray:
-    """Row norms of ``(n, 3)`` vectors, as ``np.linalg.norm(v, axis=1)`` (same sums)."""
-    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    """Norms of ``(..., 3)`` vectors, as ``np.linalg.norm(v, axis=-1)`` (the
+    same sums, without its slow reduction over a short axis)."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
     return np.sqrt(x * x + y * y + z * z)
 
 
@@ -289,7 +290,7 @@ def robust_pose(X: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, sc
     valid : (F,) bool
         Frames whose pose was measured.
     """
-    seen = ~np.isnan(X).any(2)
+    seen = ~(np.isnan(X[..., 0]) | np.isnan(X[..., 1]) | np.isnan(X[..., 2]))
     w = np.where(seen, weights[None, :], 0.0)
     few = (w > 0).sum(1) < 3
     if few.any():
@@ -299,7 +300,7 @@ def robust_pose(X: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, sc
     todo = np.arange(len(X))
     for _ in range(iterations):
         fit = np.einsum("fij,nj->fni", R[todo], reference) + t[todo, None]
-        r = np.linalg.norm(X[todo] - fit, axis=2)
+        r = _norms(X[todo] - fit)
         psi = np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0)
         wt = np.where(seen[todo], w[todo] * np.nan_to_num(psi), 0.0)
         moved = ((w[todo] > 0) & (psi < 0.5)).any(1)  # a clear outlier: more than 2 scales off

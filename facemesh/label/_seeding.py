@@ -10,7 +10,7 @@ import numpy as np
 from facemesh.core.numerics import pairwise_sq
 from facemesh.errors import RegistrationError
 from facemesh.label.tracklets import Tracklets
-from facemesh.register import Registration, register
+from facemesh.register import Registration, register, register_frames
 from facemesh.template import Template
 
 
@@ -92,14 +92,18 @@ def register_seeds(tpl: Template, tr: Tracklets, F: int, *, count: int, extra: i
     """
     near = 0.5 * template_spacing(tpl)
     seeds, err = [], None
-    for f in seed_frames(tr, F, tpl.n_labels, count + extra, near=near):
-        idx, pts = frame_points(tr, f)
-        try:
-            reg = register(tpl, pts)
-        except RegistrationError as exc:
-            err = exc
-            continue
-        seeds.append(Seed(int(f), idx, reg, seed_labels(tr, idx, reg)))
+    frames = seed_frames(tr, F, tpl.n_labels, count + extra, near=near)
+    points = [frame_points(tr, f) for f in frames]
+    # the first ``count`` frames' coarse searches together, the extra ones only where those fail
+    for part in (slice(0, count), slice(count, None)):
+        regs = register_frames(tpl, [p for _, p in points[part]])
+        for f, (idx, pts), reg in zip(frames[part], points[part], regs):
+            if isinstance(reg, RegistrationError):
+                err = reg
+                continue
+            seeds.append(Seed(int(f), idx, reg, seed_labels(tr, idx, reg)))
+            if len(seeds) == count:
+                break
         if len(seeds) == count:
             break
     if not seeds:
