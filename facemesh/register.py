@@ -95,6 +95,13 @@ def similarity_fit(source, target, weights=None, *, scale: bool = True) -> Simil
     return Similarity(R[0], t[0], float(s[0]))
 
 
+def _fit(source: np.ndarray, target: np.ndarray, weights=None) -> Similarity:
+    """:func:`similarity_fit` of arrays already checked (the inner loops of ICP)."""
+    w = None if weights is None else weights[None]
+    R, t, s = similarity_fit_batch(source[None], target[None], w)
+    return Similarity(R[0], t[0], float(s[0]))
+
+
 def assign(predicted, points, *, gate: float) -> np.ndarray:
     """Optimal one-to-one assignment of predicted markers to points, gated.
 
@@ -176,6 +183,7 @@ def icp(source, points, *, init: Similarity, gate: float, iterations: int = 20, 
     weights : (N,) float, optional
         Weights of markers in the transform fit.
     """
+    source, points = np.asarray(source, float), np.asarray(points, float)
     T = init
     prev = None
     a = np.full(len(source), -1)
@@ -188,7 +196,7 @@ def icp(source, points, *, init: Similarity, gate: float, iterations: int = 20, 
         if ok.sum() < 3:
             break
         w = np.ones(ok.sum()) if weights is None else np.asarray(weights, float)[ok]
-        T = similarity_fit(source[ok], points[a[ok]], w)
+        T = _fit(source[ok], points[a[ok]], w)
     _, rms, cost = _pair_stats(T.apply(source), points, a, gate)
     return IcpResult(T, a, rms, cost, it)
 
@@ -530,7 +538,7 @@ def _refine_one(src, pts, T: Similarity, *, radius: float, gate: float, nonrigid
         ok = a >= 0
         if ok.sum() < 4:
             break
-        T = similarity_fit(src[ok] + off[ok], pts[a[ok]])
+        T = _fit(src[ok] + off[ok], pts[a[ok]])
         local = T.inverse_apply(pts[np.maximum(a, 0)])
         off = rbf_offsets(src, np.where(ok[:, None], local - src, 0.0), ok, sigma=0.5 * radius, lam=0.3)
         a_new = assign(T.apply(src + off), pts, gate=wide if r < rounds // 2 else gate)

@@ -98,9 +98,9 @@ def _umeyama_svd(source, target, weights, scale: bool):
     source = np.broadcast_to(np.asarray(source, float), target.shape)
     B, N, _ = target.shape
     w = np.ones((B, N)) if weights is None else np.asarray(weights, float)
-    w = np.where(np.isfinite(source).all(-1) & np.isfinite(target).all(-1), w, 0.0)
-    src = np.nan_to_num(source)
-    dst = np.nan_to_num(target)
+    w = np.where(_finite_rows(source) & _finite_rows(target), w, 0.0)
+    src = _zero_nan(source)
+    dst = _zero_nan(target)
     W = np.maximum(w.sum(1), 1e-300)
     wc = w[:, :, None]
     mu_s = (wc * src).sum(1) / W[:, None]
@@ -121,6 +121,12 @@ def _umeyama_svd(source, target, weights, scale: bool):
         s = np.ones(B)
     t = mu_d - s[:, None] * (R @ mu_s[:, :, None])[:, :, 0]
     return R, t, s
+
+
+def _zero_nan(a: np.ndarray) -> np.ndarray:
+    """``np.nan_to_num(a)`` at a fraction of its cost (infinities, which
+    :func:`facemesh.core.validation.as_points` never lets through, stay)."""
+    return np.where(np.isnan(a), 0.0, a)
 
 
 def _finite_rows(a: np.ndarray) -> np.ndarray:

@@ -462,21 +462,24 @@ def handover(tr: Tracklets, tlabel: np.ndarray, R: np.ndarray, t: np.ndarray, re
     any_seen = seen.any(1)
     first = np.where(any_seen, seen.argmax(1), F)
     last = np.where(any_seen, F - 1 - seen[:, ::-1].argmax(1), -1)
-    H = np.einsum("pi,pij->pj", tr.position - t[tr.frame], R[tr.frame])  # head-fixed points
+    U = np.flatnonzero(lab < 0)                      # the unlabelled points, the only ones looked at
+    fU = tr.frame[U]
+    H = np.einsum("pi,pij->pj", tr.position[U] - t[fU], R[fU])  # their head-fixed positions
     out = tlabel.copy()
     for u in free[np.argsort(-tr.length[free], kind="stable")]:
         a, b = tr.start[u], tr.stop[u]
         ok = any_seen & ((a > last) | (b <= first))
         if not ok.any():
             continue
-        m = H[tr.offsets[u] : tr.offsets[u + 1]].mean(0)
+        at = np.searchsorted(U, tr.offsets[u])       # a free tracklet's points: a run of U
+        m = H[at : at + tr.offsets[u + 1] - tr.offsets[u]].mean(0)
         dist = np.where(ok, np.linalg.norm(reference - m, axis=1), np.inf)
         k = int(np.argmin(dist))
         rest = np.delete(dist, k)
         if not dist[k] < reach or (len(rest) and rest.min() < 1.5 * dist[k]):
             continue
-        while_seen = (lab < 0) & seen[k, tr.frame] & (np.linalg.norm(H - m, axis=1) < 0.5 * dist[k] + 0.002)
-        if np.unique(tr.frame[while_seen]).size > 0.1 * seen[k].sum():
+        while_seen = seen[k, fU] & (_norms(H - m) < 0.5 * dist[k] + 0.002)
+        if np.unique(fU[while_seen]).size > 0.1 * seen[k].sum():
             continue
         out[u] = k
         if handed is not None:
@@ -494,8 +497,7 @@ def _rest_shape(tr: Tracklets, tlabel: np.ndarray, handed: np.ndarray, R, t, ref
     ok = (lab >= 0) & ~handed[tr.tracklet]
     N = len(reference)
     H = np.einsum("pi,pij->pj", tr.position[ok] - t[tr.frame[ok]], R[tr.frame[ok]])
-    sums = np.zeros((N, 3))
-    np.add.at(sums, lab[ok], H)
+    sums = np.stack([np.bincount(lab[ok], weights=H[:, k], minlength=N) for k in range(3)], axis=1)
     count = np.bincount(lab[ok], minlength=N)
     return np.where(count[:, None] > 0, sums / np.maximum(count, 1)[:, None], reference)
 
