@@ -474,7 +474,7 @@ def _coarse(src: np.ndarray, clouds: list, *, radius: float, gate: float, max_st
     live = np.arange(S * C)
     last_j = last_w = None
     for _ in range(COARSE_ITERATIONS):
-        fitted = s[live, None, None] * np.einsum("sij,nj->sni", R[live], src) + t[live, None]
+        fitted = s[live, None, None] * (src @ np.swapaxes(R[live], 1, 2)) + t[live, None]
         d2 = pairwise_sq(fitted, P[cloud[live]])  # (S, N, K)
         j = d2.argmin(2)
         dmin = np.sqrt(np.take_along_axis(d2, j[..., None], 2)[..., 0])
@@ -488,7 +488,7 @@ def _coarse(src: np.ndarray, clouds: list, *, radius: float, gate: float, max_st
         bad = live[w.sum(1) < 3]
         R[bad], t[bad], s[bad] = R0[bad], c0[bad], s0[bad]
         last_j, last_w = j, w
-    fitted = s[:, None, None] * np.einsum("sij,nj->sni", R, src) + t[:, None]
+    fitted = s[:, None, None] * (src @ np.swapaxes(R, 1, 2)) + t[:, None]
     d2 = pairwise_sq(fitted, P[cloud])
     cost = np.minimum(d2.min(2), coarse_gate**2).sum(1)
     cost[~((s > 0.3 * s0) & (s < 3 * s0))] = np.inf  # an implausible size

@@ -299,7 +299,7 @@ def robust_pose(X: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, sc
     c = 4.685 * scale
     todo = np.arange(len(X))
     for _ in range(iterations):
-        fit = np.einsum("fij,nj->fni", R[todo], reference) + t[todo, None]
+        fit = reference @ np.swapaxes(R[todo], 1, 2) + t[todo, None]
         r = _norms(X[todo] - fit)
         psi = np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0)
         wt = np.where(seen[todo], w[todo] * np.nan_to_num(psi), 0.0)
