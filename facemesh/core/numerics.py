@@ -69,7 +69,7 @@ def similarity_fit_batch(source, target, weights=None, *, scale: bool = True):
     dst = np.where(ok_t[..., None], target, 0.0)
     W = np.maximum(w.sum(1), 1e-300)
     wd = w[:, :, None] * dst
-    mu_d = wd.sum(1) / W[:, None]
+    mu_d = (w[:, None, :] @ dst)[:, 0] / W[:, None]
     if shared:  # centred on the source's own mean, so the moments keep their precision
         c = src[ok_s].mean(0) if ok_s.any() else np.zeros(3)
         A = src - c
@@ -358,7 +358,8 @@ def rbf_offsets(src: np.ndarray, residual: np.ndarray, ok: np.ndarray, *, sigma:
     out = np.zeros_like(src, dtype=float)
     if ok.sum() < 3:
         return out
-    d2 = ((src[:, None] - src[None, ok]) ** 2).sum(-1)
+    v = src[:, None] - src[None, ok]
+    d2 = v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]   # (v**2).sum(-1), faster
     K = np.exp(-d2 / (2 * sigma**2))
     Koo = K[ok]
     inv = np.linalg.inv(Koo + lam * np.eye(int(ok.sum())))

@@ -148,12 +148,12 @@ def anchored(H: np.ndarray, P: np.ndarray, *, tau: float) -> np.ndarray:
     miss = ~seen & ((count > 0) & (count < F))[None, :]      # labels seen in some frames only
     if not miss.any():
         return P.copy()
-    near = nearest_valid(seen)
-    gap = np.abs(near - np.arange(F)[:, None])
-    w = np.exp(-gap / tau)[..., None]
-    cols = np.arange(N)[None, :]
-    bias = H[near, cols] - P[near, cols]
-    return np.where(miss[..., None], P + w * bias, P)
+    f, n = np.nonzero(miss)
+    near = nearest_valid(seen)[f, n]
+    w = np.exp(-np.abs(near - f) / tau)[:, None]
+    out = P.copy()
+    out[f, n] = P[f, n] + w * (H[near, n] - P[near, n])
+    return out
 
 
 def own_distances(tr: Tracklets, pred: np.ndarray, lab: np.ndarray) -> np.ndarray:
