@@ -56,6 +56,8 @@ def similarity_fit_batch(source, target, weights=None, *, scale: bool = True):
     target = np.asarray(target, float)
     source = np.asarray(source, float)
     B, N, _ = target.shape
+    if B == 1 and (source.ndim == 2 or source.shape[0] == 1):
+        return _umeyama_one(source.reshape(N, 3), target[0], weights, scale)
     if B < 64:  # few batches: LAPACK's SVD costs less than the iteration's overhead
         return _umeyama_svd(source, target, weights, scale)
     if source.ndim == 3 and source.shape[0] == 1:
@@ -121,6 +123,29 @@ def _umeyama_svd(source, target, weights, scale: bool):
         s = np.ones(B)
     t = mu_d - s[:, None] * (R @ mu_s[:, :, None])[:, :, 0]
     return R, t, s
+
+
+def _umeyama_one(source, target, weights, scale: bool):
+    """:func:`_umeyama_svd` of one batch, the same sums with fewer calls."""
+    ok = _finite_rows(source) & _finite_rows(target)
+    w = np.ones(len(target)) if weights is None else np.asarray(weights, float).reshape(-1)
+    w = np.where(ok, w, 0.0)
+    src, dst = _zero_nan(source), _zero_nan(target)
+    W = max(w.sum(), 1e-300)
+    wc = w[:, None]
+    mu_s = (wc * src).sum(0) / W
+    mu_d = (wc * dst).sum(0) / W
+    A = src - mu_s
+    cov = ((dst - mu_d) * wc).T @ A / W
+    U, S, Vt = np.linalg.svd(cov)
+    Q = U @ Vt   # orthogonal: its determinant is +-1, its sign by the rule of Sarrus
+    d = np.sign(Q[0, 0] * (Q[1, 1] * Q[2, 2] - Q[1, 2] * Q[2, 1]) - Q[0, 1] * (Q[1, 0] * Q[2, 2] - Q[1, 2] * Q[2, 0])
+                + Q[0, 2] * (Q[1, 0] * Q[2, 1] - Q[1, 1] * Q[2, 0])) or 1.0
+    D = np.array([1.0, 1.0, d])
+    R = (U * D) @ Vt
+    s = (S * D).sum() / max((w * (A * A).sum(-1)).sum() / W, 1e-300) if scale else 1.0
+    t = mu_d - s * (R @ mu_s[:, None])[:, 0]
+    return R[None], t[None], np.array([s])
 
 
 def _zero_nan(a: np.ndarray) -> np.ndarray:
