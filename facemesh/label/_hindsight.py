@@ -353,11 +353,12 @@ def _splits(tr: Tracklets, own: np.ndarray, rows: np.ndarray, D: np.ndarray, lab
 def _labels_after_split(tr: Tracklets, lab: np.ndarray) -> np.ndarray:
     """(T,) label of each (possibly just split) tracklet from its points'
     labels ``lab (P,)`` before the split: -1 unless all its points had one."""
-    out = np.full(tr.n, -1, dtype=np.int64)
-    np.maximum.at(out, tr.tracklet, lab)
-    low = np.full(tr.n, np.iinfo(np.int64).max, dtype=np.int64)
-    np.minimum.at(low, tr.tracklet, lab)
-    return np.where(low == out, out, -1)
+    if not tr.n:
+        return np.zeros(0, dtype=np.int64)
+    start = tr.offsets[:-1]                        # a tracklet's points are contiguous, never none
+    high = np.maximum.reduceat(lab, start).astype(np.int64)
+    low = np.minimum.reduceat(lab, start)
+    return np.where(low == high, high, -1)
 
 
 def _runs_touching(mask: np.ndarray, hit: np.ndarray, group: np.ndarray) -> np.ndarray:
@@ -561,7 +562,8 @@ def refine(tr: Tracklets, tlabel: np.ndarray, reference: np.ndarray, tpl: Templa
         tlabel = new
     own = own_distances(tr, pred, tlabel[tr.tracklet]) if it else own
     handed = np.zeros(tr.n, bool)
-    np.logical_or.at(handed, tr.tracklet, handed_points)
+    if tr.n:
+        handed = np.logical_or.reduceat(handed_points, tr.offsets[:-1])
     handed &= tlabel >= 0
     return Refined(tr, tlabel, own, reference, R, t, it, valid, handed,
                    _rest_shape(tr, tlabel, handed, R, t, reference))

@@ -44,8 +44,7 @@ def seed_frames(tr: Tracklets, F: int, N: int, count: int, *, near: float) -> np
     marker).  Frames at least ``F / (2 count)`` apart are picked.
     """
     ln = tr.length[tr.tracklet].astype(float)
-    score = np.zeros(F)
-    np.add.at(score, tr.frame, np.minimum(ln, F / 4))
+    score = np.bincount(tr.frame, weights=np.minimum(ln, F / 4), minlength=F)   # sums as np.add.at's
     n = np.bincount(tr.frame, minlength=F)
     typical = int(np.median(n[n >= 4])) if (n >= 4).any() else N
     want = min(N, typical) if typical <= N else typical
@@ -164,9 +163,8 @@ def reseed_frame(tr: Tracklets, tlabel: np.ndarray, N: int, tried: list, *, spac
         poor[max(0, f - spacing) : f + spacing] = False
     if not poor.any():
         return None
-    score = np.zeros(F)
     free = lab < 0
-    np.add.at(score, tr.frame[free], tr.length[tr.tracklet[free]])
+    score = np.bincount(tr.frame[free], weights=tr.length[tr.tracklet[free]], minlength=F)
     score[~poor] = -1
     return int(np.argmax(score))
 
