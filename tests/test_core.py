@@ -11,7 +11,7 @@ import pytest
 
 from facemesh.core import atomic
 from facemesh.core.atomic import Staging, replacing, sweep_temps, temp_path, write_atomic
-from facemesh.core.numerics import in_polygon, runs
+from facemesh.core.numerics import in_polygon, nearest_valid, runs, similarity_fit_batch
 from facemesh.core.shape import quaternions, rest_frame_index
 from facemesh.errors import FacemeshError
 
@@ -74,6 +74,45 @@ def test_runs_finds_every_run_of_every_column():
     col, start, stop = runs(m)
     assert list(zip(col, start, stop)) == [(0, 0, 2), (0, 3, 4), (1, 1, 3)]
     assert [len(a) for a in runs(np.zeros((3, 2), bool))] == [0, 0, 0]
+
+
+def test_nearest_valid_of_a_mask_is_each_column_on_its_own():
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        mask = rng.random((int(rng.integers(1, 30)), 4)) < rng.random()
+        got = nearest_valid(mask)
+        for n in range(4):
+            want = nearest_valid(mask[:, n]) if mask[:, n].any() else np.arange(len(mask))
+            assert np.array_equal(got[:, n], want)
+
+
+def _kabsch_by_svd(source, target):
+    """The textbook Kabsch/Umeyama rotation, translation and scale, one pair at a time."""
+    a, b = source - source.mean(0), target - target.mean(0)
+    U, S, Vt = np.linalg.svd(b.T @ a / len(a))
+    d = np.sign(np.linalg.det(U @ Vt))
+    R = U @ np.diag([1.0, 1.0, d]) @ Vt
+    s = (S * [1.0, 1.0, d]).sum() / (a * a).sum(1).mean()
+    return R, target.mean(0) - s * R @ source.mean(0), s
+
+
+def test_similarity_fit_batch_of_many_is_the_svd_solution_even_near_reflections():
+    # many batches take Newton's polar iteration; the near-mirror, planar and
+    # two-point ones the SVD: every one must be the Kabsch/Umeyama answer
+    rng = np.random.default_rng(5)
+    B, N = 300, 12
+    src = rng.normal(size=(N, 3)) * 0.05 + [0.2, 1.6, -0.3]
+    R = np.linalg.qr(rng.normal(size=(B, 3, 3)))[0]
+    R *= np.sign(np.linalg.det(R))[:, None, None]
+    tgt = 1.1 * np.einsum("bij,nj->bni", R, src) + rng.normal(size=(B, 1, 3)) + rng.normal(size=(B, N, 3)) * 1e-3
+    tgt[:30] = (src * [1, 1, -1])[None] + rng.normal(size=(30, N, 3)) * 0.01   # a mirror image is nearest
+    tgt[30:40] = rng.normal(size=(10, N, 3))                                   # no fit at all
+    Rb, tb, sb = similarity_fit_batch(src, tgt)
+    for b in range(B):
+        Rw, tw, sw = _kabsch_by_svd(src, tgt[b])
+        assert np.allclose(Rb[b], Rw, atol=1e-9) and np.allclose(tb[b], tw, atol=1e-9) and np.isclose(sb[b], sw)
+    assert np.allclose(np.linalg.det(Rb), 1.0)
+    assert np.allclose(Rb[40:], R[40:], atol=0.05)
 
 
 def test_in_polygon_even_odd_with_a_hole_shape():

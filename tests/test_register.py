@@ -3,7 +3,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from facemesh.errors import FacemeshError, RegistrationError
-from facemesh.register import assign, register, similarity_fit
+from facemesh.register import assign, register, register_frames, similarity_fit
 from facemesh.synthetic import synthesize
 from facemesh.template import load_template
 
@@ -81,3 +81,22 @@ def test_register_refuses_to_guess():
         register("face19", rng.normal(size=(3, 3)))
     with pytest.raises(RegistrationError, match="no credible fit of template 'face19'"):
         register("face19", rng.uniform(-1, 1, size=(19, 3)))
+
+
+def test_register_frames_is_register_on_each_frame():
+    tpl = load_template("face19")
+    rng = np.random.default_rng(8)
+    frames = []
+    for k in range(4):
+        R = Rotation.random(random_state=k).as_matrix()
+        pts = tpl.neutral @ R.T + rng.normal(size=3)
+        frames.append(rng.permutation(np.vstack([pts[k:], rng.normal(size=(k, 3)) * 0.1 + pts.mean(0)])))
+    frames.append(np.full((3, 3), 0.1))                      # too few points: an error, not a stop
+    together = list(register_frames(tpl, frames))
+    for pts, reg in zip(frames[:4], together[:4]):
+        one = register(tpl, pts)
+        assert np.array_equal(reg.assignment, one.assignment)
+        assert np.allclose(reg.fitted, one.fitted, atol=1e-9)
+    assert isinstance(together[4], RegistrationError)
+    with pytest.raises(RegistrationError, match="need at least 4 points"):
+        list(register_frames(tpl, frames[3:], raise_errors=True))
