@@ -12,7 +12,9 @@ Layered pure functions on ``(n, 3)`` arrays, each usable on its own:
    vectorised coarse ICP over all of them, then assignment-ICP and a
    regularised non-rigid refinement of the best few, so a first frame in a
    strong expression still labels right.  It returns a :class:`Registration`
-   or raises :class:`~facemesh.errors.RegistrationError`; it never guesses.
+   or raises :class:`~facemesh.errors.RegistrationError`; it never guesses;
+5. :func:`register_frames` - :func:`register` on several frames, their coarse
+   searches in one vectorised pass (the labeller's seed frames).
 """
 
 from __future__ import annotations
