@@ -31,7 +31,7 @@ def labelled_positions(tr: Tracklets, tlabel: np.ndarray, F: int, N: int) -> np.
     out = np.full((F, N, 3), np.nan)
     lab = tlabel[tr.tracklet]
     ok = lab >= 0
-    out[tr.frame[ok], lab[ok]] = tr.position[ok]
+    out.reshape(F * N, 3)[tr.frame[ok] * N + lab[ok]] = tr.position[ok]
     return out
 
 
@@ -143,19 +143,16 @@ def anchored(H: np.ndarray, P: np.ndarray, *, tau: float) -> np.ndarray:
     frames is expected back where it was, corrected by how the others moved.
     """
     F, N, _ = H.shape
+    seen = ~(np.isnan(H[..., 0]) | np.isnan(H[..., 1]) | np.isnan(H[..., 2]))
+    count = seen.sum(0)
+    miss = ~seen & ((count > 0) & (count < F))[None, :]      # labels seen in some frames only
+    if not miss.any():
+        return P.copy()
+    f, n = np.nonzero(miss)
+    near = nearest_valid(seen)[f, n]
+    w = np.exp(-np.abs(near - f) / tau)[:, None]
     out = P.copy()
-    seen = ~np.isnan(H).any(2)
-    frames = np.arange(F)
-    for l in range(N):
-        idx = np.flatnonzero(seen[:, l])
-        if len(idx) == 0 or len(idx) == F:
-            continue
-        near = nearest_valid(seen[:, l])
-        gap = np.abs(near - frames)
-        w = np.exp(-gap / tau)[:, None]
-        miss = ~seen[:, l]
-        bias = H[near, l] - P[near, l]
-        out[miss, l] = P[miss, l] + (w * bias)[miss]
+    out[f, n] = P[f, n] + w * (H[near, n] - P[near, n])
     return out
 
 
@@ -164,8 +161,16 @@ def own_distances(tr: Tracklets, pred: np.ndarray, lab: np.ndarray) -> np.ndarra
     prediction in its frame; inf for unlabelled points."""
     out = np.full(len(lab), np.inf, dtype=np.float32)
     idx = np.flatnonzero(lab >= 0)
-    out[idx] = np.linalg.norm(tr.position[idx] - pred[tr.frame[idx], lab[idx]], axis=1)
+    F, N, _ = pred.shape
+    out[idx] = _norms(tr.position[idx] - pred.reshape(F * N, 3)[tr.frame[idx] * N + lab[idx]])
     return out
+
+
+def _norms(v: np.ndarray) -> np.ndarray:
+    """Norms of ``(..., 3)`` vectors, as ``np.linalg.norm(v, axis=-1)`` (the
+    same sums, without its slow reduction over a short axis)."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.sqrt(x * x + y * y + z * z)
 
 
 def full_rows(tr: Tracklets, pred: np.ndarray, rows: np.ndarray, *, block: int = 16384) -> np.ndarray:
@@ -183,7 +188,8 @@ def full_rows(tr: Tracklets, pred: np.ndarray, rows: np.ndarray, *, block: int =
 
 def pair_distances(tr: Tracklets, pred: np.ndarray, points: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """(Q,) float32 distance of each point from the given label's prediction."""
-    d = np.linalg.norm(tr.position[points] - pred[tr.frame[points], labels], axis=1)
+    F, N, _ = pred.shape
+    d = _norms(tr.position[points] - pred.reshape(F * N, 3)[tr.frame[points] * N + labels])
     return np.where(np.isnan(d), np.inf, d).astype(np.float32)
 
 
@@ -284,7 +290,7 @@ def robust_pose(X: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, sc
     valid : (F,) bool
         Frames whose pose was measured.
     """
-    seen = ~np.isnan(X).any(2)
+    seen = ~(np.isnan(X[..., 0]) | np.isnan(X[..., 1]) | np.isnan(X[..., 2]))
     w = np.where(seen, weights[None, :], 0.0)
     few = (w > 0).sum(1) < 3
     if few.any():
@@ -293,8 +299,8 @@ def robust_pose(X: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, sc
     c = 4.685 * scale
     todo = np.arange(len(X))
     for _ in range(iterations):
-        fit = np.einsum("fij,nj->fni", R[todo], reference) + t[todo, None]
-        r = np.linalg.norm(X[todo] - fit, axis=2)
+        fit = reference @ np.swapaxes(R[todo], 1, 2) + t[todo, None]
+        r = _norms(X[todo] - fit)
         psi = np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0)
         wt = np.where(seen[todo], w[todo] * np.nan_to_num(psi), 0.0)
         moved = ((w[todo] > 0) & (psi < 0.5)).any(1)  # a clear outlier: more than 2 scales off
@@ -347,11 +353,12 @@ def _splits(tr: Tracklets, own: np.ndarray, rows: np.ndarray, D: np.ndarray, lab
 def _labels_after_split(tr: Tracklets, lab: np.ndarray) -> np.ndarray:
     """(T,) label of each (possibly just split) tracklet from its points'
     labels ``lab (P,)`` before the split: -1 unless all its points had one."""
-    out = np.full(tr.n, -1, dtype=np.int64)
-    np.maximum.at(out, tr.tracklet, lab)
-    low = np.full(tr.n, np.iinfo(np.int64).max, dtype=np.int64)
-    np.minimum.at(low, tr.tracklet, lab)
-    return np.where(low == out, out, -1)
+    if not tr.n:
+        return np.zeros(0, dtype=np.int64)
+    start = tr.offsets[:-1]                        # a tracklet's points are contiguous, never none
+    high = np.maximum.reduceat(lab, start).astype(np.int64)
+    low = np.minimum.reduceat(lab, start)
+    return np.where(low == high, high, -1)
 
 
 def _runs_touching(mask: np.ndarray, hit: np.ndarray, group: np.ndarray) -> np.ndarray:
@@ -456,21 +463,24 @@ def handover(tr: Tracklets, tlabel: np.ndarray, R: np.ndarray, t: np.ndarray, re
     any_seen = seen.any(1)
     first = np.where(any_seen, seen.argmax(1), F)
     last = np.where(any_seen, F - 1 - seen[:, ::-1].argmax(1), -1)
-    H = np.einsum("pi,pij->pj", tr.position - t[tr.frame], R[tr.frame])  # head-fixed points
+    U = np.flatnonzero(lab < 0)                      # the unlabelled points, the only ones looked at
+    fU = tr.frame[U]
+    H = np.einsum("pi,pij->pj", tr.position[U] - t[fU], R[fU])  # their head-fixed positions
     out = tlabel.copy()
     for u in free[np.argsort(-tr.length[free], kind="stable")]:
         a, b = tr.start[u], tr.stop[u]
         ok = any_seen & ((a > last) | (b <= first))
         if not ok.any():
             continue
-        m = H[tr.offsets[u] : tr.offsets[u + 1]].mean(0)
+        at = np.searchsorted(U, tr.offsets[u])       # a free tracklet's points: a run of U
+        m = H[at : at + tr.offsets[u + 1] - tr.offsets[u]].mean(0)
         dist = np.where(ok, np.linalg.norm(reference - m, axis=1), np.inf)
         k = int(np.argmin(dist))
         rest = np.delete(dist, k)
         if not dist[k] < reach or (len(rest) and rest.min() < 1.5 * dist[k]):
             continue
-        while_seen = (lab < 0) & seen[k, tr.frame] & (np.linalg.norm(H - m, axis=1) < 0.5 * dist[k] + 0.002)
-        if np.unique(tr.frame[while_seen]).size > 0.1 * seen[k].sum():
+        while_seen = seen[k, fU] & (_norms(H - m) < 0.5 * dist[k] + 0.002)
+        if np.unique(fU[while_seen]).size > 0.1 * seen[k].sum():
             continue
         out[u] = k
         if handed is not None:
@@ -488,8 +498,7 @@ def _rest_shape(tr: Tracklets, tlabel: np.ndarray, handed: np.ndarray, R, t, ref
     ok = (lab >= 0) & ~handed[tr.tracklet]
     N = len(reference)
     H = np.einsum("pi,pij->pj", tr.position[ok] - t[tr.frame[ok]], R[tr.frame[ok]])
-    sums = np.zeros((N, 3))
-    np.add.at(sums, lab[ok], H)
+    sums = np.stack([np.bincount(lab[ok], weights=H[:, k], minlength=N) for k in range(3)], axis=1)
     count = np.bincount(lab[ok], minlength=N)
     return np.where(count[:, None] > 0, sums / np.maximum(count, 1)[:, None], reference)
 
@@ -553,7 +562,8 @@ def refine(tr: Tracklets, tlabel: np.ndarray, reference: np.ndarray, tpl: Templa
         tlabel = new
     own = own_distances(tr, pred, tlabel[tr.tracklet]) if it else own
     handed = np.zeros(tr.n, bool)
-    np.logical_or.at(handed, tr.tracklet, handed_points)
+    if tr.n:
+        handed = np.logical_or.reduceat(handed_points, tr.offsets[:-1])
     handed &= tlabel >= 0
     return Refined(tr, tlabel, own, reference, R, t, it, valid, handed,
                    _rest_shape(tr, tlabel, handed, R, t, reference))

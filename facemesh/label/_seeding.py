@@ -10,7 +10,7 @@ import numpy as np
 from facemesh.core.numerics import pairwise_sq
 from facemesh.errors import RegistrationError
 from facemesh.label.tracklets import Tracklets
-from facemesh.register import Registration, register
+from facemesh.register import Registration, register, register_frames
 from facemesh.template import Template
 
 
@@ -44,8 +44,7 @@ def seed_frames(tr: Tracklets, F: int, N: int, count: int, *, near: float) -> np
     marker).  Frames at least ``F / (2 count)`` apart are picked.
     """
     ln = tr.length[tr.tracklet].astype(float)
-    score = np.zeros(F)
-    np.add.at(score, tr.frame, np.minimum(ln, F / 4))
+    score = np.bincount(tr.frame, weights=np.minimum(ln, F / 4), minlength=F)   # sums as np.add.at's
     n = np.bincount(tr.frame, minlength=F)
     typical = int(np.median(n[n >= 4])) if (n >= 4).any() else N
     want = min(N, typical) if typical <= N else typical
@@ -92,14 +91,18 @@ def register_seeds(tpl: Template, tr: Tracklets, F: int, *, count: int, extra: i
     """
     near = 0.5 * template_spacing(tpl)
     seeds, err = [], None
-    for f in seed_frames(tr, F, tpl.n_labels, count + extra, near=near):
-        idx, pts = frame_points(tr, f)
-        try:
-            reg = register(tpl, pts)
-        except RegistrationError as exc:
-            err = exc
-            continue
-        seeds.append(Seed(int(f), idx, reg, seed_labels(tr, idx, reg)))
+    frames = seed_frames(tr, F, tpl.n_labels, count + extra, near=near)
+    points = [frame_points(tr, f) for f in frames]
+    # the first ``count`` frames' coarse searches together, the extra ones only where those fail
+    for part in (slice(0, count), slice(count, None)):
+        regs = register_frames(tpl, [p for _, p in points[part]])
+        for f, (idx, pts), reg in zip(frames[part], points[part], regs):
+            if isinstance(reg, RegistrationError):
+                err = reg
+                continue
+            seeds.append(Seed(int(f), idx, reg, seed_labels(tr, idx, reg)))
+            if len(seeds) == count:
+                break
         if len(seeds) == count:
             break
     if not seeds:
@@ -160,9 +163,8 @@ def reseed_frame(tr: Tracklets, tlabel: np.ndarray, N: int, tried: list, *, spac
         poor[max(0, f - spacing) : f + spacing] = False
     if not poor.any():
         return None
-    score = np.zeros(F)
     free = lab < 0
-    np.add.at(score, tr.frame[free], tr.length[tr.tracklet[free]])
+    score = np.bincount(tr.frame[free], weights=tr.length[tr.tracklet[free]], minlength=F)
     score[~poor] = -1
     return int(np.argmax(score))
 
