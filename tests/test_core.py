@@ -185,3 +185,19 @@ def test_read_json_says_where_the_json_breaks(tmp_path):
         read_json(p, what="landmarks file")
     p.write_text('{"Nose": 12}')
     assert read_json(p, what="landmarks file") == {"Nose": 12}
+
+
+def test_quaternion_of_one_matrix_is_the_batched_one():
+    """The one-matrix path (the live head pose) picks the same way and gives
+    the same quaternion as the batched form, half turns included."""
+    from scipy.spatial.transform import Rotation
+
+    from facemesh.core.shape import quaternions
+
+    Rs = np.concatenate([Rotation.random(500, random_state=3).as_matrix(),
+                         [np.eye(3), np.diag([-1.0, 1, -1]), np.diag([-1.0, -1, 1]), np.diag([1.0, -1, -1])]])
+    one = np.array([quaternions(R) for R in Rs])
+    batched = np.array([quaternions(R[None])[0] for R in Rs])
+    assert one.shape == (len(Rs), 4)
+    np.testing.assert_allclose(one, batched, atol=1e-12)
+    assert (one[:, 3] >= 0).all()

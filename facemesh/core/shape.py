@@ -164,7 +164,8 @@ def quaternions(rotation: np.ndarray) -> np.ndarray:
     [[0.0, 0.0, 0.0, 1.0], [0.0, 0.0, 1.0, 0.0]]
     """
     R = np.asarray(rotation, dtype=float)
-    single = R.ndim == 2
+    if R.shape == (3, 3):
+        return _quaternion_of_one(R)
     R = R.reshape(-1, 3, 3)
     r = {(i, j): R[:, i, j] for i in range(3) for j in range(3)}
     tr = r[0, 0] + r[1, 1] + r[2, 2]
@@ -181,7 +182,24 @@ def quaternions(rotation: np.ndarray) -> np.ndarray:
         q[0] *= -1.0 if q[0, 3] < 0 else 1.0
         flip = np.logical_xor.accumulate(np.r_[False, np.einsum("fi,fi->f", q[1:], q[:-1]) < 0])
         q[flip] *= -1.0
-    return q[0] if single else q
+    return q
+
+
+def _quaternion_of_one(R: np.ndarray) -> np.ndarray:
+    """:func:`quaternions` of one (3, 3) matrix, in Python floats: the same
+    way picked and the same arithmetic, at a tenth of the batched form's cost
+    (the live head pose, once a frame)."""
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    tr = a + e + i
+    pivots = [tr, a, e, i]
+    pick = pivots.index(max(pivots))  # the first largest, as np.argmax
+    q = ([h - f, c - g, d - b, 1 + tr],
+         [1 + a - e - i, b + d, c + g, h - f],
+         [b + d, 1 + e - a - i, f + h, c - g],
+         [c + g, f + h, 1 + i - a - e, d - b])[pick]
+    n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]) ** 0.5
+    sign = -1.0 if q[3] < 0 else 1.0
+    return np.array([sign * v / n for v in q])
 
 
 class ShapeModel:
