@@ -128,6 +128,33 @@ def test_the_template_is_registered_again_after_a_break(layout):
     assert f1_off < 0.99
 
 
+@pytest.fixture(scope="module")
+def uncrossed_break():
+    """A full-face take with dropped frames, labelled with neither linking
+    across them nor registering again after them (``across=0,
+    breaks=False``): the frames after the longest run are reached only by
+    the rounds' head pose, predictions and cuts."""
+    syn = synthesize("full41", frames=1500, rate=90.0, seed=70)
+    return apply_stress("dropped_frames", syn, seed=0), syn.template
+
+
+@pytest.mark.parametrize("off", [dict(robust_pose=False), dict(anchor=False), dict(swap_split=False)],
+                         ids=["robust_pose", "anchor", "swap_split"])
+def test_after_a_break_nothing_crosses_the_rounds_keep_the_labels(uncrossed_break, off):
+    """What the rounds do after such a break, each mechanism on its own:
+    the robust head pose (tracklets that start on the wrong label do not
+    pull the pose over), the anchored predictions (each label predicted from
+    its own track where the shape model has no evidence yet) and the swap
+    split (a tracklet cut where another label fits its points clearly
+    better than its own).  With any one
+    switched off, a chain of labels stays one marker along."""
+    st, tpl = uncrossed_break
+    res, f1 = _score(st, tpl, across=0, breaks=False)
+    assert f1 >= 0.999 and res.confidence >= 0.5
+    _, f1_off = _score(st, tpl, across=0, breaks=False, **off)
+    assert f1_off < 0.99
+
+
 def test_labels_come_back_after_two_thirds_of_a_second_of_dropped_frames():
     """Three runs of 60 dropped frames (longer than the linker crosses):
     without registering again after each, the face is lost or shifted after
