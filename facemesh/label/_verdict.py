@@ -651,9 +651,8 @@ def _tracklet_costs(res: Refined, model: RestModel, min_length: int):
         return np.zeros(0, dtype=np.int64), np.zeros((0, len(model.ok)))
     H = to_head(tr.position[ok][:, None, :], res.rotation[tr.frame[ok]], res.translation[tr.frame[ok]])[:, 0]
     ids, inv = np.unique(tr.tracklet[ok], return_inverse=True)
-    mean = np.zeros((len(ids), 3))
-    np.add.at(mean, inv, H)
-    mean /= np.bincount(inv)[:, None]
+    mean = np.stack([np.bincount(inv, H[:, k], minlength=len(ids)) for k in range(3)], axis=1)  # sums, in order
+    mean /= np.bincount(inv, minlength=len(ids))[:, None]
     return ids, ((mean[:, None] - model.predicted[None]) ** 2).sum(-1) / model.sigma_t2
 
 
