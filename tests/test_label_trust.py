@@ -390,6 +390,22 @@ def test_a_labelling_most_seed_frames_disagree_with_is_unsure(shared_data):
     assert f1 >= 0.999 or res.confidence < 0.5
 
 
+@pytest.mark.shared
+@pytest.mark.parametrize("take", ["boca_u2", "inflar_cachete_derecho2"])
+def test_a_label_with_a_small_margin_is_not_sure(shared_data, take):
+    """Every fault at once, seed 1: the Nose is absent, and an extra marker
+    10 mm from CLipUp takes that label while the Nose label holds CLipUp's
+    marker (boca_u2), or a like chain.  The rest shape prefers that
+    labelling by a log-likelihood margin of only 2-2.5, which must not be
+    sure: F1 < 0.99 here, so the confidence must stay under 0.5."""
+    tpl = load_template("face19")
+    data = load_take(DATA / f"{take}.csv", DATA / "labels" / f"{take}.json", labels=tpl.labels)
+    st = apply_stress("everything", data, seed=1)
+    res, f1 = _score(st, tpl)
+    assert f1 >= 0.999 or res.confidence < 0.5, (f1, res.confidence)
+    assert f1 >= 0.999 or res.verdict.label_margin.min() < MARGIN_SURE
+
+
 # ------------------------------------------------- what each mechanism is for
 # (the scenarios where benchmarks/ablation.py finds each switch matters)
 @pytest.fixture(scope="module")

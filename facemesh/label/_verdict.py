@@ -49,6 +49,12 @@ NULL_COST = 36.0
 #: A label whose labelling is this much more likely (log-likelihood ratio)
 #: than its best alternative is sure (see :meth:`RestModel.margins`).
 MARGIN_SURE = 4.0
+#: Margin at which a label's confidence is 0 (the confidence is linear from
+#: here to :data:`MARGIN_SURE`, so 0.5 at 2.5).  Over the stress sweeps
+#: (real and synthetic, 560 labellings), 5 of the 7 with a smallest margin
+#: of 2-2.5 were wrong (an absent Nose holding CLipUp's marker while an
+#: extra marker took CLipUp), against 0 of the 33 above 2.5.
+MARGIN_NONE = 1.0
 #: Whole-window cost (:func:`take_cost`) by which the seeds' best labelling
 #: must beat the next for the choice between them to be sure; at half of it
 #: the confidence is 0.5.  Seeds that settled a real disagreement (a seed
@@ -814,7 +820,7 @@ def judge(result, first: Refined, seeds: list[Seed], *, alternatives=(), alterna
     free = _free_positions(first, min_length=max(int(rate), len(first.tracklets.compact) // 4))
     model = RestModel(first.rest, tpl, ok)
     margin = model.margins(free)
-    label_conf = np.clip(margin / MARGIN_SURE, 0.0, 1.0)
+    label_conf = np.clip((margin - MARGIN_NONE) / (MARGIN_SURE - MARGIN_NONE), 0.0, 1.0)
     misplaced = misplaced_share(first, model)
     agreeing = _seed_agreement(first, seeds)
     c_seeds = 0.75 + 0.25 * agreeing / len(seeds) if len(seeds) > 1 else 0.9
