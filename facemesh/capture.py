@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from facemesh.core.numerics import seen_rows
 from facemesh.core.validation import as_points, did_you_mean
 from facemesh.errors import FacemeshError, TemplateError
 
@@ -125,8 +126,7 @@ class Capture:
     @property
     def seen(self) -> np.ndarray:
         """(F, M) bool: where a point was seen."""
-        p = self.points  # three strided tests cost a third of isnan(p).any(axis=2)
-        return ~(np.isnan(p[..., 0]) | np.isnan(p[..., 1]) | np.isnan(p[..., 2]))
+        return seen_rows(self.points)
 
     @property
     def labels(self) -> list[str | None]:

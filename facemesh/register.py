@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
-from facemesh.core.numerics import pairwise_sq, rbf_offsets, robust_centre, similarity_fit_batch
+from facemesh.core.numerics import pairwise_sq, rbf_offsets, robust_centre, row_norms, similarity_fit_batch
 from facemesh.core.validation import as_points
 from facemesh.errors import FacemeshError, RegistrationError
 from facemesh.template import load_template
@@ -104,13 +104,6 @@ def _fit(source: np.ndarray, target: np.ndarray, weights=None) -> Similarity:
     return Similarity(R[0], t[0], float(s[0]))
 
 
-def _sq_norms(v: np.ndarray) -> np.ndarray:
-    """``(v ** 2).sum(-1)`` of ``(..., 3)`` vectors, the same sums without the
-    slow reduction over a short axis."""
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    return x * x + y * y + z * z
-
-
 def assign(predicted, points, *, gate: float) -> np.ndarray:
     """Optimal one-to-one assignment of predicted markers to points, gated.
 
@@ -132,7 +125,7 @@ def assign(predicted, points, *, gate: float) -> np.ndarray:
     out = np.full(N, -1, dtype=np.int64)
     if N == 0 or K == 0:
         return out
-    d2 = _sq_norms(predicted[:, None, :] - points[None, :, :])
+    d2 = row_norms(predicted[:, None, :] - points[None, :, :], squared=True)
     g2 = gate * gate
     d2 = np.where(np.isfinite(d2) & (d2 < g2), d2, 4 * g2)
     # one dummy column per marker at the gate cost: taking it means "unassigned"
@@ -169,7 +162,7 @@ def _pair_stats(fitted, points, assignment, gate):
     ok = assignment >= 0
     d = np.full(len(fitted), gate)
     if ok.any():
-        d[ok] = np.sqrt(_sq_norms(fitted[ok] - points[assignment[ok]]))
+        d[ok] = row_norms(fitted[ok] - points[assignment[ok]])
     d = np.minimum(d, gate)
     rms = float(np.sqrt((d[ok] ** 2).mean())) if ok.any() else np.inf
     return d, rms, float((d**2).sum())

@@ -201,3 +201,20 @@ def test_quaternion_of_one_matrix_is_the_batched_one():
     assert one.shape == (len(Rs), 4)
     np.testing.assert_allclose(one, batched, atol=1e-12)
     assert (one[:, 3] >= 0).all()
+
+
+def test_row_helpers_are_the_numpy_reductions_they_replace():
+    """``seen_rows``, ``row_norms`` and ``group_sums`` give exactly what the
+    slow numpy forms give (the labeller's results rest on their sums)."""
+    from facemesh.core.numerics import group_sums, row_norms, seen_rows
+
+    rng = np.random.default_rng(5)
+    v = rng.normal(size=(40, 7, 3))
+    v[rng.random((40, 7, 3)) < 0.1] = np.nan
+    np.testing.assert_array_equal(seen_rows(v), ~np.isnan(v).any(-1))
+    np.testing.assert_array_equal(row_norms(v), np.linalg.norm(v, axis=-1))
+    np.testing.assert_array_equal(row_norms(v, squared=True), (v**2).sum(-1))
+    idx, vals = rng.integers(0, 9, 500), rng.normal(size=(500, 3))
+    expected = np.zeros((9, 3))
+    np.add.at(expected, idx, vals)
+    np.testing.assert_array_equal(group_sums(idx, vals, 9), expected)

@@ -17,6 +17,9 @@ import numpy as np
 __all__ = [
     "similarity_fit_batch",
     "pairwise_sq",
+    "seen_rows",
+    "row_norms",
+    "group_sums",
     "robust_centre",
     "runs",
     "nearest_valid",
@@ -203,6 +206,48 @@ def _polar_rotation(M: np.ndarray, *, iterations: int = 12):
     R[~ok] = np.eye(3)
     rest = np.sort(np.r_[np.flatnonzero(~ok), idx[~done]])
     return R, rest
+
+
+def seen_rows(a: np.ndarray) -> np.ndarray:
+    """``~np.isnan(a).any(-1)`` of ``(..., 3)`` points: where a point is seen,
+    without numpy's slow reduction over a short axis (three strided tests
+    cost a third of it).
+
+    Examples
+    --------
+    >>> seen_rows(np.array([[0.0, 1.0, 2.0], [np.nan, 0.0, 0.0]]))
+    array([ True, False])
+    """
+    return ~(np.isnan(a[..., 0]) | np.isnan(a[..., 1]) | np.isnan(a[..., 2]))
+
+
+def row_norms(v: np.ndarray, *, squared: bool = False) -> np.ndarray:
+    """Norms of ``(..., 3)`` vectors, as ``np.linalg.norm(v, axis=-1)`` (or
+    their squares, ``(v ** 2).sum(-1)``): the same sums, without the slow
+    reduction over a short axis.
+
+    Examples
+    --------
+    >>> row_norms(np.array([[3.0, 4.0, 0.0]])), row_norms(np.array([[3.0, 4.0, 0.0]]), squared=True)
+    (array([5.]), array([25.]))
+    """
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    sq = x * x + y * y + z * z
+    return sq if squared else np.sqrt(sq)
+
+
+def group_sums(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """``(n, 3)`` sums of the ``(P, 3)`` ``values`` by group ``index (P,)``:
+    ``np.add.at(zeros, index, values)``, the same sums in the same order, by
+    ``np.bincount`` at a fraction of its cost.
+
+    Examples
+    --------
+    >>> group_sums(np.array([1, 0, 1]), np.ones((3, 3)), 2)
+    array([[1., 1., 1.],
+           [2., 2., 2.]])
+    """
+    return np.stack([np.bincount(index, weights=values[:, k], minlength=n) for k in range(3)], axis=1)
 
 
 def pairwise_sq(A: np.ndarray, B: np.ndarray, *, dtype=np.float64) -> np.ndarray:

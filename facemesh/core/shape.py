@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from facemesh.core.numerics import nearest_valid, similarity_fit_batch
+from facemesh.core.numerics import nearest_valid, seen_rows, similarity_fit_batch
 
 __all__ = ["head_pose", "rest_frame_index", "quaternions", "ShapeModel"]
 
@@ -275,7 +275,7 @@ class ShapeModel:
             Predictions; frames with no seen marker get the mean shape.
         """
         F, N, _ = shapes.shape
-        seen = ~(np.isnan(shapes[..., 0]) | np.isnan(shapes[..., 1]) | np.isnan(shapes[..., 2]))
+        seen = seen_rows(shapes)
         mean = self.mean.reshape(N, 3)
         k = self.U.shape[1]
         if k == 0 or F == 0:

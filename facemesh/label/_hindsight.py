@@ -18,7 +18,10 @@ import numpy as np
 
 from facemesh.core.numerics import (
     from_head,
+    group_sums,
     nearest_valid,
+    row_norms,
+    seen_rows,
     similarity_fit_batch,
     to_head,
 )
@@ -143,7 +146,7 @@ def anchored(H: np.ndarray, P: np.ndarray, *, tau: float) -> np.ndarray:
     frames is expected back where it was, corrected by how the others moved.
     """
     F, N, _ = H.shape
-    seen = ~(np.isnan(H[..., 0]) | np.isnan(H[..., 1]) | np.isnan(H[..., 2]))
+    seen = seen_rows(H)
     count = seen.sum(0)
     miss = ~seen & ((count > 0) & (count < F))[None, :]      # labels seen in some frames only
     if not miss.any():
@@ -162,15 +165,8 @@ def own_distances(tr: Tracklets, pred: np.ndarray, lab: np.ndarray) -> np.ndarra
     out = np.full(len(lab), np.inf, dtype=np.float32)
     idx = np.flatnonzero(lab >= 0)
     F, N, _ = pred.shape
-    out[idx] = _norms(tr.position[idx] - pred.reshape(F * N, 3)[tr.frame[idx] * N + lab[idx]])
+    out[idx] = row_norms(tr.position[idx] - pred.reshape(F * N, 3)[tr.frame[idx] * N + lab[idx]])
     return out
-
-
-def _norms(v: np.ndarray) -> np.ndarray:
-    """Norms of ``(..., 3)`` vectors, as ``np.linalg.norm(v, axis=-1)`` (the
-    same sums, without its slow reduction over a short axis)."""
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    return np.sqrt(x * x + y * y + z * z)
 
 
 def full_rows(tr: Tracklets, pred: np.ndarray, rows: np.ndarray, *, block: int = 16384) -> np.ndarray:
@@ -189,7 +185,7 @@ def full_rows(tr: Tracklets, pred: np.ndarray, rows: np.ndarray, *, block: int =
 def pair_distances(tr: Tracklets, pred: np.ndarray, points: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """(Q,) float32 distance of each point from the given label's prediction."""
     F, N, _ = pred.shape
-    d = _norms(tr.position[points] - pred.reshape(F * N, 3)[tr.frame[points] * N + labels])
+    d = row_norms(tr.position[points] - pred.reshape(F * N, 3)[tr.frame[points] * N + labels])
     return np.where(np.isnan(d), np.inf, d).astype(np.float32)
 
 
@@ -290,7 +286,7 @@ def robust_pose(X: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, sc
     valid : (F,) bool
         Frames whose pose was measured.
     """
-    seen = ~(np.isnan(X[..., 0]) | np.isnan(X[..., 1]) | np.isnan(X[..., 2]))
+    seen = seen_rows(X)
     w = np.where(seen, weights[None, :], 0.0)
     few = (w > 0).sum(1) < 3
     if few.any():
@@ -300,7 +296,7 @@ def robust_pose(X: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, sc
     todo = np.arange(len(X))
     for _ in range(iterations):
         fit = reference @ np.swapaxes(R[todo], 1, 2) + t[todo, None]
-        r = _norms(X[todo] - fit)
+        r = row_norms(X[todo] - fit)
         psi = np.where(r < c, (1 - (r / c) ** 2) ** 2, 0.0)
         wt = np.where(seen[todo], w[todo] * np.nan_to_num(psi), 0.0)
         moved = ((w[todo] > 0) & (psi < 0.5)).any(1)  # a clear outlier: more than 2 scales off
@@ -479,7 +475,7 @@ def handover(tr: Tracklets, tlabel: np.ndarray, R: np.ndarray, t: np.ndarray, re
         rest = np.delete(dist, k)
         if not dist[k] < reach or (len(rest) and rest.min() < 1.5 * dist[k]):
             continue
-        while_seen = seen[k, fU] & (_norms(H - m) < 0.5 * dist[k] + 0.002)
+        while_seen = seen[k, fU] & (row_norms(H - m) < 0.5 * dist[k] + 0.002)
         if np.unique(fU[while_seen]).size > 0.1 * seen[k].sum():
             continue
         out[u] = k
@@ -498,7 +494,7 @@ def _rest_shape(tr: Tracklets, tlabel: np.ndarray, handed: np.ndarray, R, t, ref
     ok = (lab >= 0) & ~handed[tr.tracklet]
     N = len(reference)
     H = np.einsum("pi,pij->pj", tr.position[ok] - t[tr.frame[ok]], R[tr.frame[ok]])
-    sums = np.stack([np.bincount(lab[ok], weights=H[:, k], minlength=N) for k in range(3)], axis=1)
+    sums = group_sums(lab[ok], H, N)
     count = np.bincount(lab[ok], minlength=N)
     return np.where(count[:, None] > 0, sums / np.maximum(count, 1)[:, None], reference)
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from facemesh.core.numerics import rbf_offsets, similarity_fit_batch, to_head
+from facemesh.core.numerics import group_sums, rbf_offsets, similarity_fit_batch, to_head
 from facemesh.label._hindsight import Refined
 from facemesh.label._seeding import Seed, template_spacing
 from facemesh.template import Template
@@ -221,9 +221,7 @@ def free_tracklets(res: Refined, min_length: int):
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
     H = to_head(tr.position[pick][:, None, :], res.rotation[tr.frame[pick]], res.translation[tr.frame[pick]])[:, 0]
     ids, inv = np.unique(tr.tracklet[pick], return_inverse=True)
-    sums = np.zeros((len(ids), 3))
-    np.add.at(sums, inv, H)
-    return ids, sums / np.bincount(inv)[:, None]
+    return ids, group_sums(inv, H, len(ids)) / np.bincount(inv)[:, None]
 
 
 class RestModel:
@@ -657,8 +655,7 @@ def _tracklet_costs(res: Refined, model: RestModel, min_length: int):
         return np.zeros(0, dtype=np.int64), np.zeros((0, len(model.ok)))
     H = to_head(tr.position[ok][:, None, :], res.rotation[tr.frame[ok]], res.translation[tr.frame[ok]])[:, 0]
     ids, inv = np.unique(tr.tracklet[ok], return_inverse=True)
-    mean = np.stack([np.bincount(inv, H[:, k], minlength=len(ids)) for k in range(3)], axis=1)  # sums, in order
-    mean /= np.bincount(inv, minlength=len(ids))[:, None]
+    mean = group_sums(inv, H, len(ids)) / np.bincount(inv, minlength=len(ids))[:, None]
     return ids, ((mean[:, None] - model.predicted[None]) ** 2).sum(-1) / model.sigma_t2
 
 
