@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
-from facemesh.core.numerics import pairwise_sq, rbf_offsets, robust_centre, row_norms, similarity_fit_batch
+from facemesh.core.numerics import rbf_offsets, robust_centre, row_norms, similarity_fit_batch
 from facemesh.core.validation import as_points
 from facemesh.errors import FacemeshError, RegistrationError
 from facemesh.template import load_template
@@ -471,13 +471,14 @@ def _coarse(src: np.ndarray, clouds: list, *, radius: float, gate: float, max_st
     c0, s0 = np.array(centre)[cloud], s0[cloud]
     R, t, s = R0.copy(), c0.copy(), s0.copy()
     coarse_gate = 2.0 * gate
+    near_sq = _NearestSq(P, np.array(centre))
     # a start whose pairs and weights repeat has reached its fixed point (the
     # same fit again): only the others are iterated
     live = np.arange(S * C)
     last_j = last_w = None
     for _ in range(COARSE_ITERATIONS):
-        fitted = s[live, None, None] * (src @ np.swapaxes(R[live], 1, 2)) + t[live, None]
-        d2 = pairwise_sq(fitted, P[cloud[live]])  # (S, N, K)
+        fitted = _moved(src, R[live], t[live], s[live])
+        d2 = near_sq(fitted, cloud[live])  # (S, N, K)
         j = d2.argmin(2)
         dmin = np.sqrt(np.take_along_axis(d2, j[..., None], 2)[..., 0])
         w = (dmin < coarse_gate).astype(float)
@@ -490,8 +491,7 @@ def _coarse(src: np.ndarray, clouds: list, *, radius: float, gate: float, max_st
         bad = live[w.sum(1) < 3]
         R[bad], t[bad], s[bad] = R0[bad], c0[bad], s0[bad]
         last_j, last_w = j, w
-    fitted = s[:, None, None] * (src @ np.swapaxes(R, 1, 2)) + t[:, None]
-    d2 = pairwise_sq(fitted, P[cloud])
+    d2 = near_sq(_moved(src, R, t, s), cloud)
     cost = np.minimum(d2.min(2), coarse_gate**2).sum(1)
     cost[~((s > 0.3 * s0) & (s < 3 * s0))] = np.inf  # an implausible size
     min_trace = 1 + 2 * np.cos(np.radians(DISTINCT_DEGREES))  # trace(Ri Rk^T) = 1 + 2 cos(angle)
@@ -509,6 +509,42 @@ def _coarse(src: np.ndarray, clouds: list, *, radius: float, gate: float, max_st
                 chosen.append(a)
         out.append([Similarity(R[i], t[i], float(s[i])) for i in order[chosen]])
     return out
+
+
+def _moved(src: np.ndarray, R: np.ndarray, t: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """``s R src + t`` for every batch: ``(B, N, 3)`` from ``src (N, 3)``,
+    ``R (B, 3, 3)``, ``t (B, 3)`` and ``s (B,)``, by one matrix product."""
+    B, N = len(R), len(src)
+    rot = (R.reshape(B * 3, 3) @ src.T).reshape(B, 3, N)   # rot[b, :, n] = R[b] @ src[n]
+    return s[:, None, None] * np.swapaxes(rot, 1, 2) + t[:, None]
+
+
+class _NearestSq:
+    """Squared distances from moved templates to the points of their own
+    cloud, by one matrix product per cloud: ``|a|^2 + |b|^2 - 2 a.b`` in
+    coordinates centred on each cloud (so it keeps its precision), NaN
+    padding placed far away (never anyone's nearest)."""
+
+    FAR = 1e3
+
+    def __init__(self, P: np.ndarray, centre: np.ndarray):
+        self.centre = centre
+        Pc = P - centre[:, None]
+        self.P = np.where(np.isnan(Pc), self.FAR, Pc)
+        self.norm = (self.P * self.P).sum(-1)
+
+    def __call__(self, fitted: np.ndarray, cloud: np.ndarray) -> np.ndarray:
+        """(B, N, K) for ``fitted (B, N, 3)``, batch ``b`` against cloud ``cloud[b]`` (sorted)."""
+        B, N = fitted.shape[:2]
+        out = np.empty((B, N, self.P.shape[1]))
+        bounds = np.searchsorted(cloud, np.arange(len(self.P) + 1))
+        for k, (a, b) in enumerate(zip(bounds[:-1], bounds[1:])):
+            if a == b:
+                continue
+            X = (fitted[a:b] - self.centre[k]).reshape(-1, 3)
+            d2 = (X * X).sum(1)[:, None] + self.norm[k][None] - 2.0 * (X @ self.P[k].T)
+            out[a:b] = np.maximum(d2, 0.0).reshape(b - a, N, -1)   # rounding leaves coincident points a hair below 0
+        return out
 
 
 def _refine_starts(src, pts, starts, *, radius: float, gate: float, nonrigid: bool, n_refine: int) -> list:

@@ -132,22 +132,24 @@ def _umeyama_one(source, target, weights, scale: bool):
     """:func:`_umeyama_svd` of one batch, the same sums with fewer calls."""
     ok = _finite_rows(source) & _finite_rows(target)
     w = np.ones(len(target)) if weights is None else np.asarray(weights, float).reshape(-1)
-    w = np.where(ok, w, 0.0)
-    src, dst = _zero_nan(source), _zero_nan(target)
+    if ok.all():   # the usual case (ICP's pairs): no masking
+        src, dst = source, target
+    else:
+        w = np.where(ok, w, 0.0)
+        src, dst = _zero_nan(source), _zero_nan(target)
     W = max(w.sum(), 1e-300)
-    wc = w[:, None]
-    mu_s = (wc * src).sum(0) / W
-    mu_d = (wc * dst).sum(0) / W
+    mu_s = (w @ src) / W
+    mu_d = (w @ dst) / W
     A = src - mu_s
-    cov = ((dst - mu_d) * wc).T @ A / W
+    cov = ((dst - mu_d).T * w) @ A / W
     U, S, Vt = np.linalg.svd(cov)
     Q = U @ Vt   # orthogonal: its determinant is +-1, its sign by the rule of Sarrus
     d = np.sign(Q[0, 0] * (Q[1, 1] * Q[2, 2] - Q[1, 2] * Q[2, 1]) - Q[0, 1] * (Q[1, 0] * Q[2, 2] - Q[1, 2] * Q[2, 0])
                 + Q[0, 2] * (Q[1, 0] * Q[2, 1] - Q[1, 1] * Q[2, 0])) or 1.0
     D = np.array([1.0, 1.0, d])
     R = (U * D) @ Vt
-    s = (S * D).sum() / max((w * (A * A).sum(-1)).sum() / W, 1e-300) if scale else 1.0
-    t = mu_d - s * (R @ mu_s[:, None])[:, 0]
+    s = (S * D).sum() / max((w @ (A * A).sum(-1)) / W, 1e-300) if scale else 1.0
+    t = mu_d - s * (R @ mu_s)
     return R[None], t[None], np.array([s])
 
 
@@ -187,8 +189,10 @@ def _polar_rotation(M: np.ndarray, *, iterations: int = 12):
     ok &= det > 1e-12                              # well away from a reflection or a rank loss
     idx = np.flatnonzero(ok)
     X = X[:, idx]
-    done = np.zeros(len(idx), bool)
-    for k in range(iterations):
+    out = np.empty_like(X)
+    live = np.arange(len(idx))                    # the batches still iterated, as columns of ``out``
+    ready = np.zeros(len(idx), bool)              # came within 1e-10: one more step, then final
+    for _ in range(iterations):
         a, b, c, d, e, f, g, h, i = X
         C = np.array([e * i - f * h, f * g - d * i, d * h - e * g,
                       c * h - b * i, a * i - c * g, b * g - a * h,
@@ -199,10 +203,16 @@ def _polar_rotation(M: np.ndarray, *, iterations: int = 12):
         Xn = 0.5 * (gam * X + C / gam)
         step = np.abs(Xn - X).max(0)
         X = Xn
-        if k and done.all():   # one more step after every batch came within 1e-10: quadratic, so at rounding
+        if ready.any():   # quadratic convergence: one step after 1e-10 is at rounding
+            out[:, live[ready]] = X[:, ready]
+            X, step, live = X[:, ~ready], step[~ready], live[~ready]
+        ready = step < 1e-10
+        if not len(live):
             break
-        done = step < 1e-10
-    R[idx] = X.T.reshape(-1, 3, 3)
+    out[:, live] = X
+    done = np.ones(len(idx), bool)
+    done[live[~ready]] = False
+    R[idx] = out.T.reshape(-1, 3, 3)
     R[~ok] = np.eye(3)
     rest = np.sort(np.r_[np.flatnonzero(~ok), idx[~done]])
     return R, rest

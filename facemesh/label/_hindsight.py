@@ -461,7 +461,7 @@ def handover(tr: Tracklets, tlabel: np.ndarray, R: np.ndarray, t: np.ndarray, re
     last = np.where(any_seen, F - 1 - seen[:, ::-1].argmax(1), -1)
     U = np.flatnonzero(lab < 0)                      # the unlabelled points, the only ones looked at
     fU = tr.frame[U]
-    H = np.einsum("pi,pij->pj", tr.position[U] - t[fU], R[fU])  # their head-fixed positions
+    H = tr.head_fixed(R, t, lab < 0)                # their head-fixed positions
     out = tlabel.copy()
     for u in free[np.argsort(-tr.length[free], kind="stable")]:
         a, b = tr.start[u], tr.stop[u]
@@ -493,8 +493,7 @@ def _rest_shape(tr: Tracklets, tlabel: np.ndarray, handed: np.ndarray, R, t, ref
     lab = tlabel[tr.tracklet]
     ok = (lab >= 0) & ~handed[tr.tracklet]
     N = len(reference)
-    H = np.einsum("pi,pij->pj", tr.position[ok] - t[tr.frame[ok]], R[tr.frame[ok]])
-    sums = group_sums(lab[ok], H, N)
+    sums = group_sums(lab[ok], tr.head_fixed(R, t, ok), N)
     count = np.bincount(lab[ok], minlength=N)
     return np.where(count[:, None] > 0, sums / np.maximum(count, 1)[:, None], reference)
 

@@ -53,14 +53,12 @@ def seed_frames(tr: Tracklets, F: int, N: int, count: int, *, near: float) -> np
     top = order[: max(8 * count, 64)]
     crowded = _crowded(tr, near, top)
     order = np.r_[top[~crowded], top[crowded], order[len(top):]]  # crowded frames last
+    few = np.flatnonzero(n[order] < 4)
+    order = order[: few[0]] if len(few) else order   # frames after the first with < 4 points are not tried
     picked = []
-    for f in order:
-        if n[f] < 4:
-            break
-        if all(abs(int(f) - q) > F / (2 * count) for q in picked):
-            picked.append(int(f))
-        if len(picked) == count:
-            break
+    while len(order) and len(picked) < count:
+        picked.append(int(order[0]))
+        order = order[np.abs(order - order[0]) > F / (2 * count)]
     return np.array(picked, dtype=int)
 
 

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from facemesh.core.numerics import group_sums, rbf_offsets, similarity_fit_batch, to_head
+from facemesh.core.numerics import rbf_offsets, similarity_fit_batch
 from facemesh.label._hindsight import Refined
 from facemesh.label._seeding import Seed, template_spacing
 from facemesh.template import Template
@@ -219,9 +219,7 @@ def free_tracklets(res: Refined, min_length: int):
     pick = long_free[tr.tracklet] & (lab < 0)
     if not pick.any():
         return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
-    H = to_head(tr.position[pick][:, None, :], res.rotation[tr.frame[pick]], res.translation[tr.frame[pick]])[:, 0]
-    ids, inv = np.unique(tr.tracklet[pick], return_inverse=True)
-    return ids, group_sums(inv, H, len(ids)) / np.bincount(inv)[:, None]
+    return tr.mean_head_fixed(res.rotation, res.translation, pick)
 
 
 class RestModel:
@@ -653,9 +651,7 @@ def _tracklet_costs(res: Refined, model: RestModel, min_length: int):
         ok &= ~res.handed[tr.tracklet]
     if not ok.any():
         return np.zeros(0, dtype=np.int64), np.zeros((0, len(model.ok)))
-    H = to_head(tr.position[ok][:, None, :], res.rotation[tr.frame[ok]], res.translation[tr.frame[ok]])[:, 0]
-    ids, inv = np.unique(tr.tracklet[ok], return_inverse=True)
-    mean = group_sums(inv, H, len(ids)) / np.bincount(inv, minlength=len(ids))[:, None]
+    ids, mean = tr.mean_head_fixed(res.rotation, res.translation, ok)
     return ids, ((mean[:, None] - model.predicted[None]) ** 2).sum(-1) / model.sigma_t2
 
 

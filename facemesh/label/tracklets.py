@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from facemesh.core.numerics import pairwise_sq, similarity_fit_batch
+from facemesh.core.numerics import group_sums, pairwise_sq, similarity_fit_batch, to_head
 
 __all__ = ["Tracklets", "link_tracklets", "split_tracklets"]
 
@@ -67,6 +67,24 @@ class Tracklets:
     def count(self) -> np.ndarray:
         """(T,) points in each tracklet."""
         return np.diff(self.offsets)
+
+    def head_fixed(self, R: np.ndarray, t: np.ndarray, pick: np.ndarray) -> np.ndarray:
+        """(P', 3) head-fixed positions of the points ``pick`` ((P,) bool),
+        given the head's pose per frame, ``R (F, 3, 3)`` and ``t (F, 3)``
+        (see :func:`facemesh.core.numerics.to_head`): one small matrix
+        product per frame, not per point."""
+        return to_head(self.compact, R, t)[self.frame[pick], self.slot[pick]]
+
+    def mean_head_fixed(self, R: np.ndarray, t: np.ndarray, pick: np.ndarray):
+        """The tracklets with points in ``pick`` ((P,) bool), sorted, and the
+        mean head-fixed position of those points in each, ``(G, 3)``."""
+        tk = self.tracklet[pick]
+        if not len(tk):
+            return np.zeros(0, dtype=np.int64), np.zeros((0, 3))
+        first = np.r_[True, tk[1:] != tk[:-1]]       # points are sorted by tracklet
+        inv = np.cumsum(first) - 1
+        n = int(inv[-1]) + 1
+        return tk[first], group_sums(inv, self.head_fixed(R, t, pick), n) / np.bincount(inv, minlength=n)[:, None]
 
 
 def _compact(points: np.ndarray):
@@ -155,20 +173,22 @@ def link_tracklets(points: np.ndarray, *, gate: float = 0.012, ratio: float = 2.
     return tr
 
 
-def _cut_contacts(tr: Tracklets, distance: float) -> Tracklets:
+def _cut_contacts(tr: Tracklets, distance: float, *, chunk: int = 4_000_000) -> Tracklets:
     """Cut tracklets where their points start and stop being within
     ``distance`` of another point of the same frame."""
-    from scipy.spatial import cKDTree
-
     if not len(tr.frame):
         return tr
-    # the frame as a fourth coordinate, far apart: pairs come from one frame only
-    X = np.column_stack([tr.position, tr.frame * (1e3 * max(distance, 1e-6))])
-    pairs = cKDTree(X).query_pairs(distance, output_type="ndarray")
-    if not len(pairs):
+    Q = tr.compact
+    F, K = Q.shape[:2]
+    if K < 2:
         return tr
-    near = np.zeros(len(tr.frame), bool)
-    near[pairs.ravel()] = True
+    close = np.zeros((F, K), bool)
+    step = max(1, chunk // (K * K))
+    for a in range(0, F, step):
+        D = pairwise_sq(Q[a : a + step], Q[a : a + step], dtype=np.float32)
+        D.reshape(len(D), K * K)[:, :: K + 1] = np.inf          # a point and itself
+        close[a : a + step] = D.min(2) <= np.float32(distance * distance)   # NaN padding is never close
+    near = close[tr.frame, tr.slot]
     cut = np.zeros(len(tr.frame), bool)
     cut[1:] = (near[1:] != near[:-1]) & (tr.tracklet[1:] == tr.tracklet[:-1])
     return split_tracklets(tr, cut) if cut.any() else tr
