@@ -120,8 +120,9 @@ def contested_cuts(tr: Tracklets, pairs: "Pairs", tlabel: np.ndarray, gates: np.
 def _clear_best(tr: Tracklets, pairs: "Pairs", u: np.ndarray, tlabel: np.ndarray, *, relaxed: float,
                 min_length: int = 5) -> np.ndarray:
     """Indices of the pairs whose tracklet is free, at least ``min_length``
-    frames long, within ``relaxed`` gates of the pair's label, and at least
-    twice as far (in gates) from every other label."""
+    frames long, and at least twice as far (in gates) from every other label
+    as from the pair's label; an unscored label counts at ``relaxed`` gates
+    (the clip of :func:`scores`), so the reach is ``relaxed / 2`` gates."""
     t = pairs.tracklet
     ok = (tlabel[t] < 0) & (tr.length[t] >= min_length)
     idx = np.flatnonzero(ok)

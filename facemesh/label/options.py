@@ -32,9 +32,10 @@ class LabelOptions:
         Labels the others predict less well (lips, jaw) get gates up to this
         many times ``gate``, from their own residuals.
     relaxed : float
-        A tracklet that fits one free label clearly better than any other,
-        and is the label's best candidate, may lie up to this many times the
-        label's gate from its prediction (the prediction of a label not yet
+        A free tracklet that is a label's best candidate and at least twice
+        as near to it (in gates) as to any other label may lie beyond the
+        label's gate: distances count at most this many gates, so it reaches
+        half of it (1.25 gates by default; the prediction of a label not yet
         seen in that part of the take can be off by more than the gate).
     leave : float
         A labelled point farther than this many times its label's gate from
