@@ -16,9 +16,10 @@ Prints:
 
 * with ``--baseline-tree DIR`` (a checkout of an earlier facemesh, e.g.
   ``git worktree add ../base baseline-0.1``): that version's frames/s on the
-  same real takes, timed in a subprocess in the same run, next to this one's.
+  same real takes, timed in a subprocess in the same run, next to this one's
+  (the two in turn, ``--rounds`` times, the best of each kept).
 
-Usage: python benchmarks/label_speed.py [--repeat 5] [--baseline-tree DIR]
+Usage: python benchmarks/label_speed.py [--repeat 5] [--baseline-tree DIR [--rounds 3]]
 """
 
 from __future__ import annotations
@@ -149,6 +150,7 @@ def main():
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--baseline-tree", help="a checkout of an earlier facemesh to time on the same takes")
     ap.add_argument("--no-synthetic", action="store_true", help="skip the 41/105-marker synthetic takes")
+    ap.add_argument("--rounds", type=int, default=3, help="alternate the two trees this many times (with --baseline-tree)")
     args = ap.parse_args()
     if not args.no_synthetic:
         synthetic_layouts(min(args.repeat, 2))
@@ -176,8 +178,13 @@ def main():
         print(f"{path.stem:32} {F:>6} {F / t:>10.0f} {F / ts:>12.0f} {bare:>12.0f}")
     if args.baseline_tree:
         paths = [DATA / f"{name}.csv" for name in names]
-        base = tree_fps(args.baseline_tree, paths, args.repeat)
-        ours = tree_fps(str(HERE.parent), paths, args.repeat)
+        # the two trees in turn, best of every round: a shared machine's load
+        # changes over a minute, and would otherwise favour whichever ran first
+        base, ours = {}, {}
+        for _ in range(args.rounds):
+            for tree, best in ((args.baseline_tree, base), (str(HERE.parent), ours)):
+                for name, fps in tree_fps(tree, paths, args.repeat).items():
+                    best[name] = max(best.get(name, 0.0), fps)
         print(f"\n{'take (as exported)':32} {'baseline fps':>12} {'this fps':>10} {'ratio':>6}")
         for n in names:
             print(f"{n:32} {base[n]:>12.0f} {ours[n]:>10.0f} {ours[n] / base[n]:>6.2f}")

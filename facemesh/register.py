@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
-from facemesh.core.numerics import rbf_offsets, robust_centre, row_norms, similarity_fit_batch
+from facemesh.core.numerics import rbf_kernel, rbf_offsets, robust_centre, row_norms, similarity_fit_batch
 from facemesh.core.validation import as_points
 from facemesh.errors import FacemeshError, RegistrationError
 from facemesh.template import load_template
@@ -553,20 +553,23 @@ def _refine_starts(src, pts, starts, *, radius: float, gate: float, nonrigid: bo
     margin over the others."""
     fits = []
     full = min(len(src), len(pts))
+    kernel = rbf_kernel(src, sigma=0.5 * radius) if nonrigid else None   # the same for every start
     for n_done, T in enumerate(starts):
         if n_done >= n_refine and fits:
             best = min(fits, key=lambda f: f.cost)
             rivals = [f.cost for f in fits if not np.array_equal(f.assignment, best.assignment)]
             if (best.assignment >= 0).sum() >= full and (not rivals or best.cost < 0.5 * min(rivals)):
                 break
-        fits.append(_refine_one(src, pts, T, radius=radius, gate=gate, nonrigid=nonrigid))
+        fits.append(_refine_one(src, pts, T, radius=radius, gate=gate, nonrigid=nonrigid, kernel=kernel))
     return sorted(fits, key=lambda f: f.cost)
 
 
-def _refine_one(src, pts, T: Similarity, *, radius: float, gate: float, nonrigid: bool) -> _Fit:
+def _refine_one(src, pts, T: Similarity, *, radius: float, gate: float, nonrigid: bool,
+                kernel: np.ndarray | None = None) -> _Fit:
     """A wide gate first, so a strongly deformed frame (mouth wide open) keeps
     its true pairs; the smooth offsets then absorb the expression and the
-    gate closes to its final width."""
+    gate closes to its final width (``kernel``: ``rbf_kernel(src)`` at half
+    the radius, when already computed)."""
     wide = 2.0 * gate
     res = icp(src, pts, init=T, gate=wide, iterations=20)
     T, a = res.transform, res.assignment
@@ -578,7 +581,8 @@ def _refine_one(src, pts, T: Similarity, *, radius: float, gate: float, nonrigid
             break
         T = _fit(src[ok] + off[ok], pts[a[ok]])
         local = T.inverse_apply(pts[np.maximum(a, 0)])
-        off = rbf_offsets(src, np.where(ok[:, None], local - src, 0.0), ok, sigma=0.5 * radius, lam=0.3)
+        off = rbf_offsets(src, np.where(ok[:, None], local - src, 0.0), ok, sigma=0.5 * radius, lam=0.3,
+                          kernel=kernel)
         a_new = assign(T.apply(src + off), pts, gate=wide if r < rounds // 2 else gate)
         if r >= rounds // 2 and np.array_equal(a_new, a):
             break

@@ -25,6 +25,7 @@ __all__ = [
     "nearest_valid",
     "to_head",
     "from_head",
+    "rbf_kernel",
     "rbf_offsets",
     "in_polygon",
     "vertex_normals",
@@ -403,8 +404,23 @@ def from_head(points, R, t):
     return points @ np.swapaxes(R, 1, 2) + t[:, None, :]
 
 
+def rbf_kernel(a: np.ndarray, b: np.ndarray | None = None, *, sigma: float) -> np.ndarray:
+    """Gaussian kernel ``exp(-|a_i - b_j|^2 / (2 sigma^2))`` of ``a (N, 3)``
+    and ``b (M, 3)`` (default ``a``), ``(N, M)``.
+
+    Examples
+    --------
+    >>> rbf_kernel(np.zeros((1, 3)), np.array([[0.0, 0, 0], [1.0, 0, 0]]), sigma=1.0).round(3)
+    array([[1.   , 0.607]])
+    """
+    b = a if b is None else b
+    v = a[:, None] - b[None]
+    d2 = v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]   # (v**2).sum(-1), faster
+    return np.exp(-d2 / (2 * sigma**2))
+
+
 def rbf_offsets(src: np.ndarray, residual: np.ndarray, ok: np.ndarray, *, sigma: float, lam: float,
-                leave_one_out: bool = False) -> np.ndarray:
+                leave_one_out: bool = False, kernel: np.ndarray | None = None) -> np.ndarray:
     """Regularised Gaussian-RBF interpolation of residuals known at some points.
 
     Parameters
@@ -422,6 +438,9 @@ def rbf_offsets(src: np.ndarray, residual: np.ndarray, ok: np.ndarray, *, sigma:
         At the ``ok`` rows, give each row's value as predicted from the other
         rows only (kernel ridge regression's closed-form leave-one-out), so a
         point can be checked against what its neighbours say.
+    kernel : (N, N) float, optional
+        ``rbf_kernel(src, sigma=sigma)``, for callers that solve on one
+        ``src`` many times.
 
     Returns
     -------
@@ -438,9 +457,7 @@ def rbf_offsets(src: np.ndarray, residual: np.ndarray, ok: np.ndarray, *, sigma:
     out = np.zeros_like(src, dtype=float)
     if ok.sum() < 3:
         return out
-    v = src[:, None] - src[None, ok]
-    d2 = v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]   # (v**2).sum(-1), faster
-    K = np.exp(-d2 / (2 * sigma**2))
+    K = rbf_kernel(src, src[ok], sigma=sigma) if kernel is None else kernel[:, ok]
     Koo = K[ok]
     inv = np.linalg.inv(Koo + lam * np.eye(int(ok.sum())))
     alpha = inv @ residual[ok]

@@ -510,6 +510,7 @@ def refine(tr: Tracklets, tlabel: np.ndarray, reference: np.ndarray, tpl: Templa
     valid = np.zeros(F, bool)
     handed_points = np.zeros(len(tr.frame), bool)  # points of tracklets ever handed a label
     it = 0
+    fresh = False
     for it in range(1, o.max_iterations + 1):
         X = labelled_positions(tr, tlabel, F, N)
         R, t, valid = robust_pose(X, reference, weights, iterations=2 if o.robust_pose else 0)
@@ -546,6 +547,7 @@ def refine(tr: Tracklets, tlabel: np.ndarray, reference: np.ndarray, tpl: Templa
         step()
         if not edge.any():
             if np.array_equal(new, tlabel):
+                fresh = True   # ``own`` is of these tracklets and labels
                 break
             # only unlabelled tracklets gained labels, each well inside its gate:
             # another round would see the same face, so stop here
@@ -556,7 +558,8 @@ def refine(tr: Tracklets, tlabel: np.ndarray, reference: np.ndarray, tpl: Templa
                 tlabel = new
                 break
         tlabel = new
-    own = own_distances(tr, pred, tlabel[tr.tracklet]) if it else own
+    if it and not fresh:
+        own = own_distances(tr, pred, tlabel[tr.tracklet])
     handed = np.zeros(tr.n, bool)
     if tr.n:
         handed = np.logical_or.reduceat(handed_points, tr.offsets[:-1])
