@@ -14,7 +14,7 @@ from facemesh.errors import LabellingError
 from facemesh.label import LabelOptions, label_capture, link_tracklets
 from facemesh.label._verdict import MARGIN_SURE, RestModel
 from facemesh.synthetic import make_layout, synthesize
-from facemesh.synthetic.faults import apply_stress, bursty_occlusion, load_take
+from facemesh.synthetic.faults import Faulted, apply_stress, bursty_occlusion, load_take, refragment
 from facemesh.template import load_template
 
 
@@ -453,6 +453,45 @@ def test_a_replaced_marker_takes_its_label_back(shared_data):
     _, f1_off = _score(st, tpl, handover=0.0)
     assert f1 >= 0.9995 and res.confidence >= 0.5
     assert f1_off < f1 - 0.005
+
+
+def _pushed(syn, k, offset, *, hidden, seen):
+    """A fault: label ``k``'s marker hidden over ``hidden`` ([start, stop)
+    frames), except for the frames ``seen`` inside it, where it is moved by
+    ``offset`` (metres, template axes) with the head; new trajectories, as
+    Motive gives a point that comes back."""
+    def fault(points, truth, rng, **context):
+        out, tr = points.copy(), truth.copy()
+        f = np.arange(*hidden)
+        out[f, truth[f, k]] = np.nan
+        tr[f, k] = -1
+        g = np.arange(*seen)
+        out[g, truth[g, k]] = points[g, truth[g, k]] + syn.head_rotation[g] @ np.asarray(offset)
+        tr[g, k] = truth[g, k]
+        return Faulted(*refragment(out, tr))
+    return fault
+
+
+@pytest.mark.parametrize("label, offset", [("RCheekLow", (0.005, -0.0075, 0.0)), ("LBrowOut", (0.0, 0.009, 0.0))])
+def test_a_marker_back_a_little_beyond_its_gate_with_no_other_label_near_takes_its_label(label, offset):
+    """face19: a hand presses the cheek (rubs the brow).  The marker is
+    hidden as the hand comes, seen for 40 frames 9 mm from where the other
+    markers put it (its gate is 8 mm: the take's shape model never saw that
+    skin move on its own), hidden as the hand goes, then back in place.  No
+    other label is near (its neighbours are 25 mm and more away), the
+    tracklet is too short for a handover and the label is seen again after:
+    only the relaxed gate for a free tracklet that clearly fits one label
+    gives it the label; with ``relaxed=1`` its 40 samples go unlabelled."""
+    syn = synthesize("face19", frames=900, rate=60.0, seed=1)
+    k = syn.template.labels.index(label)
+    st = apply_stress(_pushed(syn, k, offset, hidden=(300, 380), seen=(320, 360)), syn, seed=2)
+    back = slice(320, 360)
+    res, f1 = _score(st, syn.template)
+    assert (res.assignment[back, k] == st.truth[back, k]).all()
+    assert f1 >= 0.9995 and res.confidence >= 0.5
+    res_off, f1_off = _score(st, syn.template, relaxed=1.0)
+    assert not (res_off.assignment[back, k] == st.truth[back, k]).any()
+    assert f1_off < f1
 
 
 def test_labels_the_shape_model_predicts_less_well_get_wider_gates():
