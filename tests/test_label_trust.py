@@ -506,6 +506,23 @@ def test_labels_the_shape_model_predicts_less_well_get_wider_gates():
     assert f1_off < f1 - 0.002
 
 
+def test_a_replaced_marker_nearer_a_neighbours_place_does_not_swap_the_neighbour_for_the_whole_take():
+    """dense60: RCheek2 falls off at frame 1011 and is stuck back 2 cm away,
+    where REyeLow's rest place (12 mm from RCheek2's) fits it better.  The
+    swap repair may move REyeLow's label onto the new marker only if the
+    tracklet that held REyeLow (the whole take, clearly REyeLow before the
+    fall) fits RCheek2 better too; a swap judged on the two tracklets' summed
+    fit gave REyeLow's marker RCheek2's label for all 2,000 frames, at
+    confidence 1.0 (F1 0.968)."""
+    syn = synthesize("dense60", frames=2000, rate=90.0, seed=51)
+    st = apply_stress("fall_off_replaced", syn, seed=1)
+    res, f1 = _score(st, syn.template)
+    k = syn.template.labels.index("REyeLow")
+    before = slice(0, 1000)
+    assert (res.assignment[before, k] == st.truth[before, k]).all()
+    assert f1 >= 0.999
+
+
 @pytest.mark.parametrize("layout, kind", [("min10", "occlusion_ghosts"), ("dense60", "leave_and_return")])
 def test_a_labelling_that_lost_the_face_says_so(layout, kind):
     """Takes on which the labeller loses the face for the last third (six of

@@ -701,8 +701,8 @@ def tracklet_swaps(res: Refined, tpl: Template, ok: np.ndarray, *, min_length: i
         if new[t] != l:
             continue
         over = np.flatnonzero((new == k) & (tr.start < tr.stop[t]) & (tr.stop > tr.start[t]))
-        if any(int(u) not in row or C[row[int(u)], l] + C[i, k] >= C[row[int(u)], k] + C[i, l] for u in over):
-            continue
+        if any(int(u) not in row or not C[row[int(u)], l] < C[row[int(u)], k] for u in over):
+            continue   # a tracklet that gives the label up must fit the one it takes better (``t`` does)
         new[t] = k
         new[over] = l
         changed = True
