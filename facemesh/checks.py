@@ -35,7 +35,7 @@ from __future__ import annotations
 import numpy as np
 
 from facemesh.capture import Capture
-from facemesh.core.numerics import robust_centre
+from facemesh.core.numerics import robust_centres
 from facemesh.errors import CaptureFormatError, LabellingError, TemplateError
 from facemesh.template import Template, load_template, stock_templates
 
@@ -146,8 +146,9 @@ def face_scale(capture: Capture, template=None, *, sample: int = 64) -> float:
     # frames with nearly as many points as the fullest ones: whole faces
     frames = np.flatnonzero(counts >= max(MIN_POINTS, int(np.ceil(0.75 * top))))
     frames = frames[np.linspace(0, len(frames) - 1, min(sample, len(frames))).astype(int)]
-    spreads = [robust_centre(capture.points[f][seen[f]])[1] for f in frames]
-    return float(np.median(spreads)) / _radius(tpl)
+    P = capture.points[frames]
+    P = np.where(seen[frames][..., None], P, np.nan)
+    return float(np.median(robust_centres(P)[1])) / _radius(tpl)
 
 
 def check_scale(scale: float, *, template=None, path=None, units: str | None = None,

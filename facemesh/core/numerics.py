@@ -21,6 +21,7 @@ __all__ = [
     "row_norms",
     "group_sums",
     "robust_centre",
+    "robust_centres",
     "runs",
     "nearest_valid",
     "to_head",
@@ -324,13 +325,29 @@ def robust_centre(pts: np.ndarray) -> tuple[np.ndarray, float]:
         Mean of the points within 3 times the median distance of the median.
     spread : float
         Their RMS distance from that centre.
+
+    Examples
+    --------
+    >>> c, s = robust_centre(np.array([[0.0, 0, 0], [2, 0, 0], [1, 0, 0], [50, 0, 0]]))
+    >>> c.tolist(), round(s, 3)
+    ([1.0, 0.0, 0.0], 0.816)
     """
-    c = np.median(pts, axis=0)
-    r = np.linalg.norm(pts - c, axis=1)
-    keep = r <= 3 * np.median(r) + 1e-12
-    c = pts[keep].mean(0)
-    spread = np.sqrt(((pts[keep] - c) ** 2).sum(1).mean())
-    return c, spread
+    c, s = robust_centres(np.asarray(pts, float)[None])
+    return c[0], float(s[0])
+
+
+def robust_centres(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`robust_centre` of every cloud of ``P (S, K, 3)``, NaN rows
+    padding (each cloud at least one point): centres ``(S, 3)``, spreads
+    ``(S,)``."""
+    ok = ~np.isnan(P[..., 0])
+    c = np.nanmedian(P, axis=1)
+    r = np.sqrt(((P - c[:, None]) ** 2).sum(-1))
+    keep = ok & (r <= 3 * np.nanmedian(np.where(ok, r, np.nan), axis=1)[:, None] + 1e-12)
+    n = keep.sum(1)
+    c = np.where(keep[..., None], P, 0.0).sum(1) / n[:, None]
+    d2 = np.where(keep, ((P - c[:, None]) ** 2).sum(-1), 0.0)
+    return c, np.sqrt(d2.sum(1) / n)
 
 
 def runs(mask: np.ndarray):
