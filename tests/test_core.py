@@ -12,7 +12,7 @@ import pytest
 from facemesh.core import atomic
 from facemesh.core.atomic import Staging, replacing, sweep_temps, temp_path, write_atomic
 from facemesh.core.numerics import in_polygon, nearest_valid, runs, similarity_fit_batch
-from facemesh.core.shape import quaternions, rest_frame_index
+from facemesh.core.shape import ShapeModel, quaternions, rest_frame_index
 from facemesh.errors import FacemeshError
 
 
@@ -218,3 +218,29 @@ def test_row_helpers_are_the_numpy_reductions_they_replace():
     expected = np.zeros((9, 3))
     np.add.at(expected, idx, vals)
     np.testing.assert_array_equal(group_sums(idx, vals, 9), expected)
+
+
+def test_a_shape_seen_only_while_a_marker_is_hidden_is_in_the_shape_model():
+    """300 frames of a 10-marker face, one mode moving markers 0-2; in 40 of
+    them markers 7-9 (a jaw) drop 15 mm while marker 3 is hidden.  The
+    complete frames never show the drop, so a model of them alone predicts
+    the jaw at rest, one marker spacing off; the near-complete frames they
+    do not span put the drop in the model."""
+    rng = np.random.default_rng(4)
+    rest = rng.normal(size=(10, 3)) * 0.04
+    F = 300
+    shapes = rest + rng.normal(size=(F, 10, 3)) * 1e-4
+    shapes[:, :3, 0] += np.sin(np.arange(F) / 9.0)[:, None] * 0.004
+    opened = np.arange(100, 140)
+    shapes[opened, 7:, 1] -= 0.015 * np.sin(np.linspace(0, np.pi, len(opened)))[:, None]
+    shapes[opened, 3] = np.nan
+    model = ShapeModel(shapes)
+    loo = model.predict(shapes)
+    err = np.linalg.norm(loo[opened, 7:] - shapes[opened, 7:], axis=2)
+    assert err.max() < 0.002
+    assert not model.unspanned(shapes[opened]).any()
+    # the complete frames alone do not span the drop
+    alone = ShapeModel(np.delete(shapes, opened, axis=0))
+    deep = opened[10:-10]
+    assert alone.unspanned(shapes[deep]).all()
+    assert np.linalg.norm(alone.predict(shapes)[deep, 7:] - shapes[deep, 7:], axis=2).min() > 0.005

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 from conftest import DATA, ring10
+from facemesh.core.numerics import to_head
 from facemesh.errors import LabellingError
 from facemesh.label import LabelOptions, label_capture, link_tracklets
 from facemesh.label._verdict import MARGIN_SURE, RestModel
 from facemesh.synthetic import make_layout, synthesize
-from facemesh.synthetic.faults import apply_stress, bursty_occlusion, load_take
+from facemesh.synthetic.faults import Faulted, apply_stress, bursty_occlusion, load_take
 from facemesh.template import load_template
 
 
@@ -237,6 +238,46 @@ def test_the_right_template_labels_every_layout_surely(layout):
 def test_a_first_frame_with_the_jaw_open_45_mm(layout):
     syn = synthesize(layout, frames=1200, rate=60.0, seed=8, start_expression="open")
     res, f1 = _score(_occluded(syn, 4), syn.template)
+    assert f1 >= 0.999 and res.confidence >= 0.5
+
+
+def _hidden_while_the_mouth_opens(syn, hidden):
+    """A fault hiding the markers ``hidden`` in every frame where the jaw is
+    open (the chin and lower-lip markers 1 mm and more below their median,
+    head-fixed); returns it with the labels of those two rows."""
+    L = syn.template.labels
+    head = to_head(syn.positions, syn.head_rotation, syn.head_translation)
+    chin = [L.index(l) for l in ("CChin", "RChin1", "LChin1")]
+    lip = [L.index(l) for l in ("CLipLow", "RLipLow", "LLipLow")]
+    drop = np.median(head[:, chin + lip, 1], axis=0) - head[:, chin + lip, 1]
+    mask = np.zeros(syn.truth.shape, bool)
+    mask[np.ix_(drop.mean(1) > 0.001, [L.index(l) for l in hidden])] = True
+
+    def fault(points, truth, rng):
+        hide = mask & (truth >= 0)
+        out, t = points.copy(), truth.copy()
+        f, n = np.nonzero(hide)
+        out[f, t[f, n]] = np.nan
+        t[hide] = -1
+        return Faulted(out, t)
+
+    return fault, chin, lip
+
+
+def test_a_mouth_opened_only_while_an_eye_is_hidden_shifts_no_row():
+    """full41, 30 s: the left eye's three markers are hidden whenever the jaw
+    opens (a hand on the face).  No frame showing the jaw open 12-19 mm is
+    complete, so a shape model of the complete frames alone has no jaw mode
+    and predicts the jaw at rest: the chin row's prediction lies on the open
+    lower lip, and the chin labels took the lower lip's markers for the whole
+    opening (F1 0.995 at confidence 1.0)."""
+    syn = synthesize("full41", frames=1800, rate=60.0, seed=5)
+    fault, chin, lip = _hidden_while_the_mouth_opens(syn, ["LEyeIn", "LEyeUp", "LEyeLow"])
+    st = apply_stress(fault, syn, seed=1)
+    res, f1 = _score(st, syn.template)
+    A, T = res.assignment, st.truth
+    on_lip = [int(((A[:, c] == T[:, l]) & (T[:, l] >= 0)).sum()) for c, l in zip(chin, lip)]
+    assert on_lip == [0, 0, 0]
     assert f1 >= 0.999 and res.confidence >= 0.5
 
 

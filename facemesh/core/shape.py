@@ -17,7 +17,13 @@ import numpy as np
 
 from facemesh.core.numerics import nearest_valid, seen_rows, similarity_fit_batch
 
-__all__ = ["head_pose", "rest_frame_index", "quaternions", "ShapeModel"]
+__all__ = ["head_pose", "rest_frame_index", "quaternions", "ShapeModel", "UNSPANNED"]
+
+#: A shape the model does not span: its seen markers lie, as an RMS, more than
+#: this many times the measurement noise from the model's fit to them (a held
+#: expression the fitted frames never showed leaves several markers 10 mm and
+#: more off; the components the model drops leave a fraction of the noise).
+UNSPANNED = 4.0
 
 
 def head_pose(points: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, min_markers: int = 3):
@@ -226,7 +232,7 @@ class ShapeModel:
                  noise: float = 5e-4, max_frames: int = 3000):
         F, N, _ = shapes.shape
         self.N = N
-        seen = ~np.isnan(shapes).any(2)
+        seen = seen_rows(shapes)
         Y = shapes.reshape(F, 3 * N)
         count = seen.sum(0)
         mean = np.where(count[:, None] > 0, np.nansum(np.where(seen[..., None], shapes, 0.0), axis=0)
@@ -234,12 +240,27 @@ class ShapeModel:
         fallback = np.zeros((N, 3)) if prior is None else np.asarray(prior, float)
         mean = np.where(np.isnan(mean), fallback, mean).reshape(-1)
         complete = np.flatnonzero(seen.all(1))
+        near = np.flatnonzero(seen.sum(1) >= max(3, N - 3))
         # enough complete shapes: fit on them alone; else EM over near-complete ones
-        rows = complete if len(complete) >= max(50, 5 * N) else np.flatnonzero(seen.sum(1) >= max(3, N - 3))
+        enough = len(complete) >= max(50, 5 * N)
+        self._fit(Y, complete if enough else near, mean, max_components=max_components, noise=noise,
+                  max_frames=max_frames)
+        if enough and len(near) > len(complete):
+            partial = np.setdiff1d(near, complete, assume_unique=True)
+            if self.unspanned(shapes[partial], noise=noise).any():
+                # a shape held only while some marker was hidden (the jaw open while a hand
+                # covers an eye): the complete frames miss it, so every near-complete one counts
+                self._fit(Y, near, mean, max_components=max_components, noise=noise, max_frames=max_frames)
+
+    def _fit(self, Y: np.ndarray, rows: np.ndarray, mean: np.ndarray, *, max_components: int, noise: float,
+             max_frames: int) -> None:
+        """PCA of the shapes ``Y[rows]`` ``(F, 3N)``, by EM where some are not
+        seen (starting from ``mean``); at most ``max_frames`` rows, evenly
+        spread."""
         if len(rows) > max_frames:
             rows = rows[np.linspace(0, len(rows) - 1, max_frames).astype(int)]
         k = 0
-        U = np.zeros((3 * N, 0))
+        U = np.zeros((Y.shape[1], 0))
         var = np.zeros(0)
         if len(rows) >= 4:
             X = Y[rows].copy()
@@ -259,6 +280,40 @@ class ShapeModel:
         self.mean = mean
         self.U = U
         self.prior = (noise**2) / np.maximum(var, 1e-30)
+
+    def unspanned(self, shapes: np.ndarray, *, noise: float = 5e-4) -> np.ndarray:
+        """Frames whose shape the model's components do not span.
+
+        Parameters
+        ----------
+        shapes : (F, N, 3) float, NaN = not seen
+            Head-fixed labelled positions.
+        noise : float
+            Measurement noise, metres.
+
+        Returns
+        -------
+        (F,) bool
+            The seen markers' RMS distance from the model's fit to them (all
+            of them at once, not leaving one out) exceeds
+            :data:`UNSPANNED` times ``noise``.
+
+        Examples
+        --------
+        >>> rng = np.random.default_rng(0)
+        >>> rest = rng.normal(size=(10, 3)) * 0.05
+        >>> shapes = rest + rng.normal(size=(200, 10, 3)) * 1e-4
+        >>> model = ShapeModel(shapes)
+        >>> opened = shapes[:2].copy()
+        >>> opened[1, 7:] -= [0.0, 0.015, 0.0]                 # three markers 15 mm down
+        >>> model.unspanned(opened).tolist()
+        [False, True]
+        """
+        seen = seen_rows(shapes)
+        fit = self.predict(shapes, leave_one_out=False)
+        r2 = np.where(seen, ((shapes - fit) ** 2).sum(2), 0.0).sum(1)
+        rms = np.sqrt(r2 / np.maximum(seen.sum(1), 1))
+        return seen.any(1) & (rms > UNSPANNED * noise)
 
     def predict(self, shapes: np.ndarray, *, leave_one_out: bool = True) -> np.ndarray:
         """Predicted head-fixed positions of every marker in every frame.
