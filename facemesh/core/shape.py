@@ -15,15 +15,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from facemesh.core.numerics import nearest_valid, seen_rows, similarity_fit_batch
+from facemesh.core.numerics import nearest_valid, runs, seen_rows, similarity_fit_batch
 
-__all__ = ["head_pose", "rest_frame_index", "quaternions", "ShapeModel", "UNSPANNED"]
+__all__ = ["head_pose", "rest_frame_index", "quaternions", "ShapeModel", "UNSPANNED", "UNSPANNED_RUN"]
 
 #: A shape the model does not span: its seen markers lie, as an RMS, more than
 #: this many times the measurement noise from the model's fit to them (a held
 #: expression the fitted frames never showed leaves several markers 10 mm and
 #: more off; the components the model drops leave a fraction of the noise).
 UNSPANNED = 4.0
+#: Consecutive frames a shape must be held, unspanned by the complete frames,
+#: before the model refits on the near-complete ones too: an expression is held
+#: for a fraction of a second, while a label on the wrong marker for a frame or
+#: two, or a noise spike, is an outlier for the model to flag, not a shape to learn.
+UNSPANNED_RUN = 10
 
 
 def head_pose(points: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, min_markers: int = 3):
@@ -247,7 +252,10 @@ class ShapeModel:
                   max_frames=max_frames)
         if enough and len(near) > len(complete):
             partial = np.setdiff1d(near, complete, assume_unique=True)
-            if self.unspanned(shapes[partial], noise=noise).any():
+            off = np.zeros((F, 1), bool)
+            off[partial, 0] = self.unspanned(shapes[partial], noise=noise)
+            _, start, stop = runs(off)
+            if len(start) and (stop - start).max() >= UNSPANNED_RUN:
                 # a shape held only while some marker was hidden (the jaw open while a hand
                 # covers an eye): the complete frames miss it, so every near-complete one counts
                 self._fit(Y, near, mean, max_components=max_components, noise=noise, max_frames=max_frames)
