@@ -231,6 +231,17 @@ class ShapeModel:
     max_components : int
     noise : float
         Measurement noise, metres (sets the ridge strength).
+
+    Notes
+    -----
+    With enough complete frames (every label seen) the model is fitted on
+    them alone.  They are not a fair sample when a shape is held only while
+    some marker is hidden (the jaw open while a hand covers an eye): a model
+    of them lacks that shape and predicts the markers that make it at rest,
+    which for the jaw is one row of markers off.  So where near-complete
+    frames (at most three labels hidden) hold a shape the model does not span
+    (:meth:`unspanned`) for :data:`UNSPANNED_RUN` frames in a row, it is
+    fitted again by EM over every near-complete frame.
     """
 
     def __init__(self, shapes: np.ndarray, *, prior: np.ndarray | None = None, max_components: int = 8,
