@@ -573,3 +573,42 @@ def test_another_labs_take_with_a_template_created_from_the_subjects_other_take(
         with pytest.raises(LabellingError, match=r"does not fit|unsure|more markers than"):
             label_capture(st.capture(), stock)
 
+
+
+def test_a_chain_around_a_missing_marker_is_not_sure():
+    """The Nose marker missing from the take, on a face whose nose sits 11 mm
+    higher than the template's: the Nose label on CLipUp's marker and CLipUp
+    on an extra marker halfway to the lower lip.  The rest shape puts CLipUp
+    on the marker under Nose's label, so the labelling with Nose left out
+    fits about as well: the margins of both must fall below zero (the price
+    of a missing label, ``NULL_COST``, kept it sure before)."""
+    tpl = load_template("face19")
+    n, up, lo = tpl.index("Nose"), tpl.index("CLipUp"), tpl.index("CLipLow")
+    face = _rest(tpl, np.random.default_rng(3), noise=0.002)
+    face[n] += [0.0, 0.011, 0.0]
+    extra = face[up] + 0.5 * (face[lo] - face[up])
+    chain = face.copy()
+    chain[n], chain[up] = face[up], extra
+    model = RestModel(chain, tpl, np.ones(tpl.n_labels, bool))
+    assert model.cost(np.array([up]), face[[up]])[0] < model.cost(np.array([up]), extra[None])[0] - 2.0
+    margin = model.margins(np.zeros((0, 3)))
+    assert margin[n] < 0 and margin[up] < 0
+    others = np.setdiff1d(np.arange(tpl.n_labels), [n, up, lo])
+    assert np.median(margin[others]) > MARGIN_SURE
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize("seed", [4, 5, 11])
+def test_a_label_on_an_extra_marker_next_to_a_missing_or_broken_one_is_not_sure(shared_data, seed):
+    """Every fault at once on mover_cachete_derecho2: seed 4, the absent
+    Nose's label on CLipUp's marker and CLipUp on an extra marker (a chain
+    around the missing marker); seeds 5 and 11, RLipUp or LEye on an extra
+    marker while its own marker, lost and found a dozen times, is left
+    unlabelled in pieces each shorter than a quarter of the take.  Wrong
+    labellings must not be sure."""
+    tpl = load_template("face19")
+    take = "mover_cachete_derecho2"
+    data = load_take(DATA / f"{take}.csv", DATA / "labels" / f"{take}.json", labels=tpl.labels)
+    st = apply_stress("everything", data, seed=seed)
+    res, f1 = _score(st, tpl)
+    assert f1 >= 0.999 or res.confidence < 0.5, (f1, res.confidence)

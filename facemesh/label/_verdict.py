@@ -205,9 +205,32 @@ def take_cost(res: Refined, tpl: Template) -> float:
     return rest + (1.0 - (lab >= 0).sum() / max(possible, 1))
 
 
-def _free_positions(res: Refined, min_length: int) -> np.ndarray:
-    """(G, 3) head-fixed mean positions of the long unlabelled tracklets."""
-    return free_tracklets(res, min_length)[1]
+def _free_positions(res: Refined, min_length: int, min_total: int, radius: float) -> np.ndarray:
+    """(G, 3) head-fixed mean positions of the long-lived unlabelled points.
+
+    A marker lost and found again (occlusions, dropped frames, an id
+    reused) is several unlabelled tracklets, each short, at one place on the
+    face.  The tracklets of at least ``min_length`` frames are grouped,
+    longest first, with the group whose mean is nearest (within ``radius``)
+    and that has none of their frames; a group seen in ``min_total`` frames
+    in all counts as one point, at its frame-weighted mean position.
+    """
+    ids, pos = free_tracklets(res, min_length)
+    tr = res.tracklets
+    groups = []                                   # [weighted sum, frames, [(start, stop)]]
+    for i in np.argsort(-tr.length[ids], kind="stable"):
+        t, n = int(ids[i]), float(tr.length[ids[i]])
+        fits = [(np.linalg.norm(g[0] / g[1] - pos[i]), g) for g in groups
+                if all(tr.stop[t] <= a or tr.start[t] >= b for a, b in g[2])]
+        near = [x for x in fits if x[0] < radius]
+        if near:
+            g = min(near, key=lambda x: x[0])[1]
+            g[0], g[1] = g[0] + n * pos[i], g[1] + n
+            g[2].append((int(tr.start[t]), int(tr.stop[t])))
+        else:
+            groups.append([n * pos[i], n, [(int(tr.start[t]), int(tr.stop[t]))]])
+    keep = [g[0] / g[1] for g in groups if g[1] >= min_total]
+    return np.array(keep).reshape(-1, 3)
 
 
 def free_tracklets(res: Refined, min_length: int):
@@ -328,6 +351,26 @@ class RestModel:
         m = (((pr - _reflect(pl[None], n, d)[0]) ** 2).sum() + ((pl - _reflect(pr[None], n, d)[0]) ** 2).sum())
         return float(t + m / self.sigma_m2)
 
+    def _chain_margins(self, C: np.ndarray, own: np.ndarray) -> np.ndarray:
+        """Per label, the chi-square by which its labelling beats a chain
+        around a label missing from the take: label ``j`` not there at all,
+        the label ``k`` that fits ``j``'s marker better than its own (by a
+        log-likelihood ratio of 1) on it, and ``k``'s marker left free.  The
+        price of a missing label (:data:`NULL_COST`) is not counted: it is
+        there to stop a label from being left out where its marker fits it,
+        while here the template and the face's symmetry put another label on
+        that marker, and the labelling holds only if no label is missing.
+        ``C[l, m]``: label ``l`` at label ``m``'s marker; inf where none."""
+        N = len(own)
+        at = C.copy()
+        at[np.arange(N), np.arange(N)] = np.inf
+        at[:, ~self.ok] = np.inf
+        at[~self.ok] = np.inf
+        with np.errstate(invalid="ignore"):
+            chain = np.where(at < own[:, None] - 2.0, at - own[:, None] - own[None, :], np.inf)
+        chain = np.nan_to_num(chain, nan=np.inf)
+        return np.minimum(chain.min(0), chain.min(1))    # for the label left out, and the one that moves
+
     def margins(self, free: np.ndarray) -> np.ndarray:
         """Per label, the log-likelihood ratio of its labelling over the best
         one-to-one alternative for it: swapping it with another label, or
@@ -352,6 +395,7 @@ class RestModel:
             move = self.cost(Lf.ravel(), free[Uf.ravel()]).reshape(N, len(free)) - own[:, None]
             best = np.minimum(best, move.min(1))
         best = np.minimum(best, NULL_COST - own)  # or: the label's marker is not there at all
+        best = np.minimum(best, self._chain_margins(C, own))
         if len(free):
             pos = np.concatenate([np.nan_to_num(self.reference), free])
             is_free = np.r_[np.zeros(N, bool), np.ones(len(free), bool)]
@@ -810,7 +854,7 @@ def judge(result, first: Refined, seeds: list[Seed], *, alternatives=(), alterna
     ok = np.asarray(result.stats.seen) > 0
     fitted, resid, scale = rest_fit(np.where(ok[:, None], first.rest, np.nan), tpl)
     spacing = template_spacing(tpl) * scale
-    free = _free_positions(first, min_length=max(int(rate), len(first.tracklets.compact) // 4))
+    free = _free_positions(first, int(rate), max(int(rate), len(first.tracklets.compact) // 4), spacing)
     model = RestModel(first.rest, tpl, ok)
     margin = model.margins(free)
     label_conf = np.clip((margin - MARGIN_NONE) / (MARGIN_SURE - MARGIN_NONE), 0.0, 1.0)
