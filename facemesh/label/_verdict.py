@@ -212,8 +212,11 @@ def _free_positions(res: Refined, min_length: int, min_total: int, radius: float
     reused) is several unlabelled tracklets, each short, at one place on the
     face.  The tracklets of at least ``min_length`` frames are grouped,
     longest first, with the group whose mean is nearest (within ``radius``)
-    and that has none of their frames; a group seen in ``min_total`` frames
-    in all counts as one point, at its frame-weighted mean position.
+    and that has none of their frames.  A group counts as one point, at its
+    frame-weighted mean position, when its one tracklet spans ``min_total``
+    frames, or its several span twice that: half the take, for a quarter
+    (ghosts in bursts near a marker, each while the marker is seen, add up to
+    about a quarter of the frames; a marker lost and found, to most of them).
     """
     ids, pos = free_tracklets(res, min_length)
     tr = res.tracklets
@@ -229,7 +232,7 @@ def _free_positions(res: Refined, min_length: int, min_total: int, radius: float
             g[2].append((int(tr.start[t]), int(tr.stop[t])))
         else:
             groups.append([n * pos[i], n, [(int(tr.start[t]), int(tr.stop[t]))]])
-    keep = [g[0] / g[1] for g in groups if g[1] >= min_total]
+    keep = [g[0] / g[1] for g in groups if g[1] >= min_total * (1 if len(g[2]) == 1 else 2)]
     return np.array(keep).reshape(-1, 3)
 
 
