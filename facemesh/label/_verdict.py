@@ -386,8 +386,9 @@ class RestModel:
         moving it to a long-lived unlabelled point (its marker left free).
         Leaving the label unlabelled is an alternative too, at a chi-square
         of :data:`NULL_COST`: a label whose own marker fits worse than that
-        is no surer than no label.  Large is sure; zero or less means an
-        alternative fits as well."""
+        is no surer than no label.  So is a chain around a marker missing
+        from the take (:meth:`_chain_margins`).  Large is sure; zero or less
+        means an alternative fits as well."""
         N = len(self.ok)
         idx = np.arange(N)
         R = np.nan_to_num(self.reference, nan=np.inf)
