@@ -46,14 +46,6 @@ MAX_MISPLACED = 0.01
 #: Chi-square at which a label fits no better than no marker at all (about
 #: six typical misfits from where the template and the face's symmetry put it).
 NULL_COST = 36.0
-#: Chi-square a missing label costs in the chain alternative of
-#: :meth:`RestModel.margins` (a label's marker missing, a neighbour on it,
-#: the neighbour's on an extra marker): a log-likelihood ratio of
-#: :data:`MARGIN_SURE`.  On the stress takes made from the real captures,
-#: right labellings fitted the best chain worse by a chi-square of 5 and more
-#: before it; wrong ones (an absent Nose's label on CLipUp's marker, CLipUp
-#: on an extra marker) better by 6.
-CHAIN_COST = 8.0
 #: A label whose labelling is this much more likely (log-likelihood ratio)
 #: than its best alternative is sure (see :meth:`RestModel.margins`).
 MARGIN_SURE = 4.0
@@ -364,20 +356,22 @@ class RestModel:
 
     def _chain_margins(self, C: np.ndarray, own: np.ndarray) -> np.ndarray:
         """Per label, the chi-square by which its labelling beats a chain
-        around a marker missing from the take: label ``j`` not there at all,
-        another label ``k`` on ``j``'s marker, and ``k``'s marker left free
-        (an extra marker).  The rest shape cannot weigh a missing marker and
-        an extra one against none of either, so the missing label costs
-        :data:`CHAIN_COST` here, not :data:`NULL_COST` (which stops a label
-        from being left out where its marker is free and fits it).
-        ``C[l, m]``: label ``l`` at label ``m``'s marker."""
+        around a label missing from the take: label ``j`` not there at all,
+        the label ``k`` that fits ``j``'s marker better than its own (by a
+        log-likelihood ratio of 1) on it, and ``k``'s marker left free.  The
+        price of a missing label (:data:`NULL_COST`) is not counted: it is
+        there to stop a label from being left out where its marker fits it,
+        while here the template and the face's symmetry put another label on
+        that marker, and the labelling holds only if no label is missing.
+        ``C[l, m]``: label ``l`` at label ``m``'s marker; inf where none."""
         N = len(own)
         at = C.copy()
         at[np.arange(N), np.arange(N)] = np.inf
         at[:, ~self.ok] = np.inf
         at[~self.ok] = np.inf
         with np.errstate(invalid="ignore"):
-            chain = np.nan_to_num(CHAIN_COST + at - own[:, None] - own[None, :], nan=np.inf)
+            chain = np.where(at < own[:, None] - 2.0, at - own[:, None] - own[None, :], np.inf)
+        chain = np.nan_to_num(chain, nan=np.inf)
         return np.minimum(chain.min(0), chain.min(1))    # for the label left out, and the one that moves
 
     def margins(self, free: np.ndarray) -> np.ndarray:
