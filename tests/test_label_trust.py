@@ -595,6 +595,8 @@ def test_a_chain_around_a_missing_marker_is_not_sure():
     assert margin[n] < 0 and margin[up] < 0
     others = np.setdiff1d(np.arange(tpl.n_labels), [n, up, lo])
     assert np.median(margin[others]) > MARGIN_SURE
+    right = RestModel(face, tpl, np.ones(tpl.n_labels, bool)).margins(extra[None])
+    assert right[[n, up]].min() > 2.5      # every marker there, the extra one free: still sure
 
 
 @pytest.mark.shared
