@@ -381,6 +381,14 @@ def test_replay_packets_decode_with_the_natnet_client(serve, version):
 
 
 # ------------------------------------------------------------- end to end
+def _ctrl_c_delivered():
+    """In the child, before exec: SIGINT back to its default, so that Python
+    turns it into KeyboardInterrupt even when the test run itself was started
+    with SIGINT ignored (a background job of a non-interactive shell: the
+    child would inherit the ignoring and never stop)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _run_live_cli(procs, srv, pylsl, tmp_path, name, n_labels):
     """Start ``facemesh live`` against ``srv`` (waiting), open an LSL inlet,
     play, and return (samples, stamps, info, stdout)."""
@@ -388,7 +396,8 @@ def _run_live_cli(procs, srv, pylsl, tmp_path, name, n_labels):
     out, raw = tmp_path / "live.csv", tmp_path / "raw.csv"
     p = subprocess.Popen([sys.executable, "-m", "facemesh.cli", "live", "-t", "face19", "--command-port", str(cport),
                           "--data-port", str(dport), "--lsl", name, "--output", str(out), "--record", str(raw)],
-                         env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                         env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         preexec_fn=_ctrl_c_delivered)
     procs.append(p)
     infos = pylsl.resolve_byprop("name", name, 1, TIMEOUT)
     assert infos, "the live stream never appeared on LSL"
