@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent))  # time this checkout's facemesh, not whichever is installed
 DATA = HERE.parent.parent / "shared" / "data" / "optitrack-face-2020"
 
 BARE_LOOP = r'''
@@ -123,7 +124,8 @@ def best_time(fn, repeat):
 
 
 def wall(cmd, repeat):
-    return best_time(lambda: subprocess.run(cmd, check=True, capture_output=True), repeat)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(HERE.parent), os.environ.get("PYTHONPATH")])))
+    return best_time(lambda: subprocess.run(cmd, check=True, capture_output=True, env=env), repeat)
 
 
 def synthetic_layouts(repeat: int) -> None:
