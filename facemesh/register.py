@@ -25,7 +25,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial.transform import Rotation
 
-from facemesh.core.numerics import rbf_kernel, rbf_offsets, robust_centre, row_norms, similarity_fit_batch
+from facemesh.core.numerics import rbf_kernel, rbf_offsets, robust_centres, row_norms, similarity_fit_batch
 from facemesh.core.validation import as_points
 from facemesh.errors import FacemeshError, RegistrationError
 from facemesh.template import load_template
@@ -461,17 +461,17 @@ def _coarse(src: np.ndarray, clouds: list, *, radius: float, gate: float, max_st
     S, C = len(R0), len(clouds)
     if not C:
         return []
-    centre, spread = zip(*(robust_centre(p) for p in clouds))
-    s0 = np.array(spread) / radius
     P = np.full((C, max(len(p) for p in clouds), 3), np.nan)   # the clouds, NaN-padded
     for k, p in enumerate(clouds):
         P[k, : len(p)] = p
+    centre, spread = robust_centres(P)
+    s0 = spread / radius
     cloud = np.repeat(np.arange(C), S)                        # every start's cloud
     R0 = np.tile(R0, (C, 1, 1))
-    c0, s0 = np.array(centre)[cloud], s0[cloud]
+    c0, s0 = centre[cloud], s0[cloud]
     R, t, s = R0.copy(), c0.copy(), s0.copy()
     coarse_gate = 2.0 * gate
-    near_sq = _NearestSq(P, np.array(centre))
+    near_sq = _NearestSq(P, centre)
     # a start whose pairs and weights repeat has reached its fixed point (the
     # same fit again): only the others are iterated
     live = np.arange(S * C)
@@ -531,7 +531,7 @@ class _NearestSq:
         self.centre = centre
         Pc = P - centre[:, None]
         self.P = np.where(np.isnan(Pc), self.FAR, Pc)
-        self.norm = (self.P * self.P).sum(-1)
+        self.norm = row_norms(self.P, squared=True)
 
     def __call__(self, fitted: np.ndarray, cloud: np.ndarray) -> np.ndarray:
         """(B, N, K) for ``fitted (B, N, 3)``, batch ``b`` against cloud ``cloud[b]`` (sorted)."""
@@ -542,7 +542,7 @@ class _NearestSq:
             if a == b:
                 continue
             X = (fitted[a:b] - self.centre[k]).reshape(-1, 3)
-            d2 = (X * X).sum(1)[:, None] + self.norm[k][None] - 2.0 * (X @ self.P[k].T)
+            d2 = row_norms(X, squared=True)[:, None] + self.norm[k][None] - 2.0 * (X @ self.P[k].T)
             out[a:b] = np.maximum(d2, 0.0).reshape(b - a, N, -1)   # rounding leaves coincident points a hair below 0
         return out
 

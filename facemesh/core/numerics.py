@@ -342,11 +342,11 @@ def robust_centres(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     ``(S,)``."""
     ok = ~np.isnan(P[..., 0])
     c = np.nanmedian(P, axis=1)
-    r = np.sqrt(((P - c[:, None]) ** 2).sum(-1))
+    r = row_norms(P - c[:, None])
     keep = ok & (r <= 3 * np.nanmedian(np.where(ok, r, np.nan), axis=1)[:, None] + 1e-12)
     n = keep.sum(1)
     c = np.where(keep[..., None], P, 0.0).sum(1) / n[:, None]
-    d2 = np.where(keep, ((P - c[:, None]) ** 2).sum(-1), 0.0)
+    d2 = np.where(keep, row_norms(P - c[:, None], squared=True), 0.0)
     return c, np.sqrt(d2.sum(1) / n)
 
 
@@ -431,9 +431,7 @@ def rbf_kernel(a: np.ndarray, b: np.ndarray | None = None, *, sigma: float) -> n
     array([[1.   , 0.607]])
     """
     b = a if b is None else b
-    v = a[:, None] - b[None]
-    d2 = v[..., 0] * v[..., 0] + v[..., 1] * v[..., 1] + v[..., 2] * v[..., 2]   # (v**2).sum(-1), faster
-    return np.exp(-d2 / (2 * sigma**2))
+    return np.exp(-row_norms(a[:, None] - b[None], squared=True) / (2 * sigma**2))
 
 
 def rbf_offsets(src: np.ndarray, residual: np.ndarray, ok: np.ndarray, *, sigma: float, lam: float,

@@ -460,9 +460,10 @@ def handover(tr: Tracklets, tlabel: np.ndarray, R: np.ndarray, t: np.ndarray, re
     any_seen = seen.any(1)
     first = np.where(any_seen, seen.argmax(1), F)
     last = np.where(any_seen, F - 1 - seen[:, ::-1].argmax(1), -1)
-    U = np.flatnonzero(lab < 0)                      # the unlabelled points, the only ones looked at
+    unlabelled = lab < 0                             # the only points looked at
+    U = np.flatnonzero(unlabelled)
     fU = tr.frame[U]
-    H = tr.head_fixed(R, t, lab < 0)                # their head-fixed positions
+    H = tr.head_fixed(R, t, unlabelled)              # their head-fixed positions
     out = tlabel.copy()
     for u in free[np.argsort(-tr.length[free], kind="stable")]:
         a, b = tr.start[u], tr.stop[u]
