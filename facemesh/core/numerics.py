@@ -331,22 +331,24 @@ def robust_centre(pts: np.ndarray) -> tuple[np.ndarray, float]:
     >>> c, s = robust_centre(np.array([[0.0, 0, 0], [2, 0, 0], [1, 0, 0], [50, 0, 0]]))
     >>> c.tolist(), round(s, 3)
     ([1.0, 0.0, 0.0], 0.816)
+    >>> robust_centre(np.array([[0.0, 0], [2, 0], [1, 0], [50, 0]]))[0].tolist()   # 2-D too (layouts)
+    [1.0, 0.0]
     """
     c, s = robust_centres(np.asarray(pts, float)[None])
     return c[0], float(s[0])
 
 
 def robust_centres(P: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`robust_centre` of every cloud of ``P (S, K, 3)``, NaN rows
-    padding (each cloud at least one point): centres ``(S, 3)``, spreads
-    ``(S,)``."""
+    """:func:`robust_centre` of every cloud of ``P (S, K, D)`` (points of
+    any dimension ``D``), NaN rows padding (each cloud at least one point):
+    centres ``(S, D)``, spreads ``(S,)``."""
     ok = ~np.isnan(P[..., 0])
     c = np.nanmedian(P, axis=1)
-    r = row_norms(P - c[:, None])
+    r = np.sqrt(((P - c[:, None]) ** 2).sum(-1))   # any dimension (2-D layouts too), so not row_norms
     keep = ok & (r <= 3 * np.nanmedian(np.where(ok, r, np.nan), axis=1)[:, None] + 1e-12)
     n = keep.sum(1)
     c = np.where(keep[..., None], P, 0.0).sum(1) / n[:, None]
-    d2 = np.where(keep, row_norms(P - c[:, None], squared=True), 0.0)
+    d2 = np.where(keep, ((P - c[:, None]) ** 2).sum(-1), 0.0)
     return c, np.sqrt(d2.sum(1) / n)
 
 
