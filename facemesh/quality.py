@@ -237,7 +237,8 @@ def remove_stale_quality(output) -> bool:
 def format_quality(report: dict, *, legend: bool = True) -> str:
     """The report as a text table, one row per label, and (``legend``) what
     its columns mean (:data:`LEGEND`, wrapped to 100 columns)."""
-    head = (f"{'label':<12} {'seen %':>7} {'gaps':>5} {'longest':>8} {'interp':>7} {'pred':>6} "
+    w = max([12] + [len(n) for n in report["labels"]])  # the label column fits the longest name
+    head = (f"{'label':<{w}} {'seen %':>7} {'gaps':>5} {'longest':>8} {'interp':>7} {'pred':>6} "
             f"{'unfilled':>8} {'re-id':>6} {'swaps':>6} {'resid mm':>9} {'model mm':>9} {'conf':>5}")
 
     def cell(v, fmt):
@@ -247,7 +248,7 @@ def format_quality(report: dict, *, legend: bool = True) -> str:
     rows = [head]
     for name, d in report["labels"].items():
         rows.append(
-            f"{name:<12} {d['seen_pct']:>7.2f} {d['gaps']:>5} {d['longest_gap']:>8} {d['interpolated']:>7} "
+            f"{name:<{w}} {d['seen_pct']:>7.2f} {d['gaps']:>5} {d['longest_gap']:>8} {d['interpolated']:>7} "
             f"{d['predicted']:>6} {d['unfilled']:>8} {cell(d['reidentified'], '>6')} "
             f"{cell(d['swaps_repaired'], '>6')} {cell(d['residual_mm'], '>9.2f')} "
             f"{cell(d['model_rms_mm'], '>9.2f')} {d['confidence']:>5.2f}")

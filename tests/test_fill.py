@@ -326,6 +326,10 @@ def test_quality_report_counts_what_the_fill_did(clean19, planted, planted_fill,
     assert table.splitlines()[0].split()[:3] == ["label", "seen", "%"]
     assert len(format_quality(report, legend=False).splitlines()) == 1 + 19
     assert "conf: share of frames" in table and "model mm:" in table
+    long = {**report, "labels": {("Leyebrow_Outside" if k == "LBrowOut" else k): v for k, v in report["labels"].items()}}
+    rows = format_quality(long, legend=False).splitlines()
+    e = rows[0].index("seen %") + len("seen %")                     # a long name does not push the columns
+    assert [r[:e].split()[-1] for r in rows[1:]] == [f"{d['seen_pct']:.2f}" for d in long["labels"].values()]
 
 
 def test_quality_with_a_labelling(tmp_path):

@@ -241,6 +241,7 @@ def format_summary(result, out=None) -> str:
     s = result.summary()
     # the labelling's confidence (result.confidence: below 0.5 is refused), apart from the seed registration's
     conf = "" if s["confidence"] is None else f", confidence {s['confidence']:.2f}"
+    w = max([12] + [len(n) for n in s["labels"]])       # the label column fits the longest name
     lines = [
         f"template {s['template']}: {s['frames']} frames{conf}; seed frame {s['seed_frame']} "
         f"(registration {s['registration_rms_mm']:.2f} mm rms, registration confidence "
@@ -248,12 +249,12 @@ def format_summary(result, out=None) -> str:
         f"ghost points kept unassigned: {s['ghost_samples']}; re-identifications: {s['reidentified']}; "
         f"swaps repaired: {s['swaps_repaired']}",
         "",
-        f"{'label':<12} {'seen %':>7} {'gaps':>5} {'longest':>8} {'re-id':>6} {'swaps':>6} {'resid mm':>9}",
+        f"{'label':<{w}} {'seen %':>7} {'gaps':>5} {'longest':>8} {'re-id':>6} {'swaps':>6} {'resid mm':>9}",
     ]
     for name, d in s["labels"].items():
         r = "-" if d["residual_mm"] is None else f"{d['residual_mm']:.2f}"
         lines.append(
-            f"{name:<12} {d['seen_pct']:>7.2f} {d['gaps']:>5} {d['longest_gap']:>8} "
+            f"{name:<{w}} {d['seen_pct']:>7.2f} {d['gaps']:>5} {d['longest_gap']:>8} "
             f"{d['reidentified']:>6} {d['swaps_repaired']:>6} {r:>9}"
         )
     if out is not None:
