@@ -641,13 +641,16 @@ def test_a_chain_around_a_missing_marker_is_not_sure():
 
 
 @pytest.mark.shared
-@pytest.mark.parametrize("seed", [4, 5, 11])
+@pytest.mark.parametrize("seed", [3, 4, 5, 11])
 def test_a_label_on_an_extra_marker_next_to_a_missing_or_broken_one_is_not_sure(shared_data, seed):
     """Every fault at once on mover_cachete_derecho2: seed 4, the absent
     Nose's label on CLipUp's marker and CLipUp on an extra marker (a chain
     around the missing marker); seeds 5 and 11, RLipUp or LEye on an extra
     marker while its own marker, lost and found a dozen times, is left
-    unlabelled in pieces each shorter than a quarter of the take.  Wrong
+    unlabelled in pieces each shorter than a quarter of the take; seed 3,
+    the absent RLipLow's label on CLipLow's marker for most of the take and
+    CLipLow's on the same marker for the rest (one marker split between two
+    labels in time: :func:`~facemesh.label._verdict.split_pairs`).  Wrong
     labellings must not be sure."""
     tpl = load_template("face19")
     take = "mover_cachete_derecho2"
@@ -655,3 +658,58 @@ def test_a_label_on_an_extra_marker_next_to_a_missing_or_broken_one_is_not_sure(
     st = apply_stress("everything", data, seed=seed)
     res, f1 = _score(st, tpl)
     assert f1 >= 0.999 or res.confidence < 0.5, (f1, res.confidence)
+
+
+def _static_refined(tpl, points, tlabel_of):
+    """A Refined over a static face (head pose the identity), linked without
+    bridging, each tracklet labelled by ``tlabel_of(first column)``."""
+    from facemesh.label._hindsight import Refined
+
+    tr = link_tracklets(points, bridge=0, contact=0)
+    tlabel = np.array([tlabel_of(int(tr.column[tr.offsets[t]])) for t in range(tr.n)])
+    F = len(points)
+    lab = tlabel[tr.tracklet]
+    rest = np.full((tpl.n_labels, 3), np.nan)
+    for k in range(tpl.n_labels):
+        if (lab == k).any():
+            rest[k] = tr.position[lab == k].mean(0)
+    return Refined(tracklets=tr, tlabel=tlabel, own=np.zeros(len(tr.frame), np.float32), reference=rest,
+                   rotation=np.tile(np.eye(3), (F, 1, 1)), translation=np.zeros((F, 3)), iterations=1)
+
+
+def test_one_marker_split_between_two_labels_in_time_is_found():
+    """LCheekLow's marker missing from the whole take; LLipLow's marker,
+    lost for a few frames halfway, labelled LLipLow before and LCheekLow
+    after (5 mm on, as in an expression).  The two labels are never seen
+    together and their rest positions lie far closer than the template's:
+    :func:`split_pairs` names them.  The same take with both markers there
+    (seen together) has no such pair, nor has one whose two labels are
+    seen apart but sit where the template puts them."""
+    from facemesh.label._verdict import split_pairs
+
+    tpl = load_template("face19")
+    a, b = tpl.index("LLipLow"), tpl.index("LCheekLow")
+    rng = np.random.default_rng(5)
+    F, h = 400, 200
+    face = tpl.neutral + rng.normal(0, 0.0015, tpl.neutral.shape)
+    pts = np.repeat(face[None], F, axis=0) + rng.normal(0, 0.0002, (F,) + face.shape)
+    pts[h:, a] += [0.005, 0.0, 0.0]
+    pts[h - 3 : h, a] = np.nan
+    ok = np.ones(tpl.n_labels, bool)
+    assert split_pairs(_static_refined(tpl, pts, lambda c: c), tpl, ok, min_length=60) == []
+
+    apart = pts.copy()                                   # both there, each seen in one half only
+    apart[:h, b] = np.nan
+    apart[h:, a] = np.nan
+    assert split_pairs(_static_refined(tpl, apart, lambda c: c), tpl, ok, min_length=60) == []
+
+    pts[:, b] = np.nan                                   # LCheekLow's marker not there at all
+    split = _static_refined(tpl, pts, lambda c: c)
+    tr = split.tracklets
+    late = (split.tlabel == a) & (tr.start >= h)
+    assert late.sum() == 1
+    split.tlabel[late] = b
+    lab = split.tlabel[tr.tracklet]
+    for k in (a, b):
+        split.rest[k] = tr.position[lab == k].mean(0)
+    assert [p[:2] for p in split_pairs(split, tpl, ok, min_length=60)] == [tuple(sorted((a, b)))]

@@ -11,7 +11,10 @@ A labelling is judged on what the whole take says, not on one frame:
   one marker along a row puts ``d_alt`` below ``d_own``;
 * **alternatives**: when seeds disagreed, how much better the chosen
   labelling fitted than the next;
-* **coverage**: labels never seen, and long-lived points no label took.
+* **coverage**: labels never seen, and long-lived points no label took;
+* **splits**: two labels seldom seen together whose rest positions lie much
+  closer than the template's (one marker split between them in time, its
+  neighbour's marker missing from the take: :func:`split_pairs`).
 
 :func:`judge` turns these into a confidence in [0, 1] (``>= 0.5`` should be
 right; below it the labelling is refused) and the reasons to refuse the
@@ -31,7 +34,7 @@ from facemesh.label._seeding import Seed, template_spacing
 from facemesh.template import Template
 
 __all__ = ["Verdict", "judge", "free_alternatives", "template_symmetries", "symmetry_gap", "take_cost", "rest_fit", "template_prediction", "template_misfit", "rest_search",
-           "rest_cost", "free_tracklets", "tracklet_swaps", "misplaced_share"]
+           "rest_cost", "free_tracklets", "tracklet_swaps", "misplaced_share", "split_pairs"]
 
 #: Below this confidence a labelling is refused (``--force`` labels anyway).
 MIN_CONFIDENCE = 0.5
@@ -80,6 +83,15 @@ LOST_LABELS = 0.3
 #: labelling is unsure (``LOST_CONFIDENCE``).
 MAX_LOST = 0.02
 LOST_CONFIDENCE = 0.3
+#: Two labels whose rest positions are closer than this share of the
+#: template's distance between them (fitted to the take), and whose long
+#: tracklets are seen together in less than :data:`SPLIT_TOGETHER` of the
+#: frames the rarer one holds, may be one marker split between them in time
+#: (:func:`split_pairs`).  On the stress takes made from the real captures,
+#: correct labellings' close pairs were seen together in 0.73 of those frames
+#: and more; a marker split between RLipLow and CLipLow, in 0.12.
+SPLIT_CLOSE = 0.6
+SPLIT_TOGETHER = 0.3
 #: Highest confidence of a labelling that at most one in four seed frames
 #: agrees with (on the stress takes made from the real captures, such
 #: labellings were wrong in 9 of 10 cases; with two of five agreeing, most
@@ -374,15 +386,30 @@ class RestModel:
         chain = np.nan_to_num(chain, nan=np.inf)
         return np.minimum(chain.min(0), chain.min(1))    # for the label left out, and the one that moves
 
-    def margins(self, free: np.ndarray) -> np.ndarray:
+    def _split_margins(self, C: np.ndarray, own: np.ndarray, splits) -> np.ndarray:
+        """Per label, the chi-square by which its labelling beats one marker
+        for each pair of :func:`split_pairs`: the pair's positions merged
+        (weighted by the frames each holds) under whichever of the two fits
+        them better, the other label not there at all (its
+        :data:`NULL_COST` not counted, as for a chain)."""
+        out = np.full(len(own), np.inf)
+        for a, b, na, nb in splits:
+            merged = (na * self.reference[a] + nb * self.reference[b]) / (na + nb)
+            alt = self.cost(np.array([a, b]), np.stack([merged, merged])).min() - own[a] - own[b]
+            out[a] = min(out[a], alt)
+            out[b] = min(out[b], alt)
+        return out
+
+    def margins(self, free: np.ndarray, splits=()) -> np.ndarray:
         """Per label, the log-likelihood ratio of its labelling over the best
         one-to-one alternative for it: swapping it with another label, or
         moving it to a long-lived unlabelled point (its marker left free).
         Leaving the label unlabelled is an alternative too, at a chi-square
         of :data:`NULL_COST`: a label whose own marker fits worse than that
         is no surer than no label.  So is a chain around a marker missing
-        from the take (:meth:`_chain_margins`).  Large is sure; zero or less
-        means an alternative fits as well."""
+        from the take (:meth:`_chain_margins`), and one marker for each pair
+        in ``splits`` (:func:`split_pairs`, :meth:`_split_margins`).  Large
+        is sure; zero or less means an alternative fits as well."""
         N = len(self.ok)
         idx = np.arange(N)
         R = np.nan_to_num(self.reference, nan=np.inf)
@@ -400,6 +427,7 @@ class RestModel:
             best = np.minimum(best, move.min(1))
         best = np.minimum(best, NULL_COST - own)  # or: the label's marker is not there at all
         best = np.minimum(best, self._chain_margins(C, own))
+        best = np.minimum(best, self._split_margins(C, own, splits))
         if len(free):
             pos = np.concatenate([np.nan_to_num(self.reference), free])
             is_free = np.r_[np.zeros(N, bool), np.ones(len(free), bool)]
@@ -719,6 +747,50 @@ def misplaced_share(res: Refined, model: RestModel, *, min_length: int = 10) -> 
     return float(tr.count[ids][bad].sum() / max(int((res.tlabel[tr.tracklet] >= 0).sum()), 1))
 
 
+def split_pairs(res: Refined, tpl: Template, ok: np.ndarray, *, min_length: int) -> list:
+    """Pairs of labels that may be one marker split between them in time.
+
+    Two markers of a face are seen together most of the time (occlusions
+    of neighbours overlap only in part), and sit where the template puts
+    them.  A marker missing from the whole take lets its label take a
+    neighbour's marker for some of the take, while the neighbour's own label
+    holds it (or a ghost near it) for the rest: the two labels' rest
+    positions then lie much closer than the template's (:data:`SPLIT_CLOSE`),
+    and their long tracklets are seldom seen together
+    (:data:`SPLIT_TOGETHER`).
+
+    Returns
+    -------
+    list of (int, int, int, int)
+        ``(a, b, n_a, n_b)``: the labels, and the frames their tracklets of
+        at least ``min_length`` frames hold.
+    """
+    tr = res.tracklets
+    N, F = tpl.n_labels, len(tr.compact)
+    if N < 2 or ok.sum() < 3:
+        return []
+    _, _, scale = rest_fit(np.where(ok[:, None], res.rest, np.nan), tpl)
+    d_rest = np.linalg.norm(res.rest[:, None] - res.rest[None], axis=-1)
+    d_tpl = scale * np.linalg.norm(tpl.neutral[:, None] - tpl.neutral[None], axis=-1)
+    with np.errstate(invalid="ignore"):
+        close = np.triu(d_rest < SPLIT_CLOSE * d_tpl, 1) & ok[:, None] & ok[None]
+    if not close.any():
+        return []
+    held = np.zeros((N, F + 1), np.int64)
+    long = np.flatnonzero((res.tlabel >= 0) & (tr.length >= min_length))
+    np.add.at(held, (res.tlabel[long], tr.start[long]), 1)
+    np.add.at(held, (res.tlabel[long], tr.stop[long]), -1)
+    held = np.cumsum(held, axis=1)[:, :F] > 0
+    n = held.sum(1)
+    out = []
+    for a, b in np.argwhere(close):
+        if min(n[a], n[b]) < min_length:
+            continue
+        if (held[a] & held[b]).sum() < SPLIT_TOGETHER * min(n[a], n[b]):
+            out.append((int(a), int(b), int(n[a]), int(n[b])))
+    return out
+
+
 def tracklet_swaps(res: Refined, tpl: Template, ok: np.ndarray, *, min_length: int = 10):
     """Labels for the tracklets that another label fits clearly better (see
     :func:`misplaced_share`): each takes that label, and the tracklets holding
@@ -860,7 +932,7 @@ def judge(result, first: Refined, seeds: list[Seed], *, alternatives=(), alterna
     spacing = template_spacing(tpl) * scale
     free = _free_positions(first, int(rate), max(int(rate), len(first.tracklets.compact) // 4), spacing)
     model = RestModel(first.rest, tpl, ok)
-    margin = model.margins(free)
+    margin = model.margins(free, split_pairs(first, tpl, ok, min_length=int(rate)))
     label_conf = np.clip((margin - MARGIN_NONE) / (MARGIN_SURE - MARGIN_NONE), 0.0, 1.0)
     misplaced = misplaced_share(first, model)
     agreeing = _seed_agreement(first, seeds)
