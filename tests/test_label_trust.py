@@ -696,12 +696,12 @@ def test_one_marker_split_between_two_labels_in_time_is_found():
     pts[h:, a] += [0.005, 0.0, 0.0]
     pts[h - 3 : h, a] = np.nan
     ok = np.ones(tpl.n_labels, bool)
-    assert split_pairs(_static_refined(tpl, pts, lambda c: c), tpl, ok, min_length=60) == []
+    assert split_pairs(_static_refined(tpl, pts, lambda c: c), tpl, ok, min_frames=60) == []
 
     apart = pts.copy()                                   # both there, each seen in one half only
     apart[:h, b] = np.nan
     apart[h:, a] = np.nan
-    assert split_pairs(_static_refined(tpl, apart, lambda c: c), tpl, ok, min_length=60) == []
+    assert split_pairs(_static_refined(tpl, apart, lambda c: c), tpl, ok, min_frames=60) == []
 
     pts[:, b] = np.nan                                   # LCheekLow's marker not there at all
     split = _static_refined(tpl, pts, lambda c: c)
@@ -712,4 +712,4 @@ def test_one_marker_split_between_two_labels_in_time_is_found():
     lab = split.tlabel[tr.tracklet]
     for k in (a, b):
         split.rest[k] = tr.position[lab == k].mean(0)
-    assert [p[:2] for p in split_pairs(split, tpl, ok, min_length=60)] == [tuple(sorted((a, b)))]
+    assert [p[:2] for p in split_pairs(split, tpl, ok, min_frames=60)] == [tuple(sorted((a, b)))]

@@ -84,14 +84,15 @@ LOST_LABELS = 0.3
 MAX_LOST = 0.02
 LOST_CONFIDENCE = 0.3
 #: Two labels whose rest positions are closer than this share of the
-#: template's distance between them (fitted to the take), and whose long
+#: template's distance between them (fitted to the take), and whose
 #: tracklets are seen together in less than :data:`SPLIT_TOGETHER` of the
 #: frames the rarer one holds, may be one marker split between them in time
-#: (:func:`split_pairs`).  On the stress takes made from the real captures,
-#: correct labellings' close pairs were seen together in 0.73 of those frames
-#: and more; a marker split between RLipLow and CLipLow, in 0.12.
+#: (:func:`split_pairs`).  On the stress takes made from the real captures
+#: and the synthetic layouts, correct labellings' close pairs were seen
+#: together in 0.89 of those frames and more; a marker split between
+#: RLipLow and CLipLow (and a ghost beside it), in 0.29.
 SPLIT_CLOSE = 0.6
-SPLIT_TOGETHER = 0.3
+SPLIT_TOGETHER = 0.5
 #: Highest confidence of a labelling that at most one in four seed frames
 #: agrees with (on the stress takes made from the real captures, such
 #: labellings were wrong in 9 of 10 cases; with two of five agreeing, most
@@ -747,7 +748,7 @@ def misplaced_share(res: Refined, model: RestModel, *, min_length: int = 10) -> 
     return float(tr.count[ids][bad].sum() / max(int((res.tlabel[tr.tracklet] >= 0).sum()), 1))
 
 
-def split_pairs(res: Refined, tpl: Template, ok: np.ndarray, *, min_length: int) -> list:
+def split_pairs(res: Refined, tpl: Template, ok: np.ndarray, *, min_frames: int, min_length: int = 10) -> list:
     """Pairs of labels that may be one marker split between them in time.
 
     Two markers of a face are seen together most of the time (occlusions
@@ -756,14 +757,16 @@ def split_pairs(res: Refined, tpl: Template, ok: np.ndarray, *, min_length: int)
     neighbour's marker for some of the take, while the neighbour's own label
     holds it (or a ghost near it) for the rest: the two labels' rest
     positions then lie much closer than the template's (:data:`SPLIT_CLOSE`),
-    and their long tracklets are seldom seen together
-    (:data:`SPLIT_TOGETHER`).
+    and their tracklets are seldom seen together (:data:`SPLIT_TOGETHER`).
+    Only tracklets of at least ``min_length`` frames count (a ghost's
+    flicker is not a marker), and only labels they hold in at least
+    ``min_frames`` frames.
 
     Returns
     -------
     list of (int, int, int, int)
-        ``(a, b, n_a, n_b)``: the labels, and the frames their tracklets of
-        at least ``min_length`` frames hold.
+        ``(a, b, n_a, n_b)``: the labels, and the frames those tracklets
+        hold.
     """
     tr = res.tracklets
     N, F = tpl.n_labels, len(tr.compact)
@@ -784,7 +787,7 @@ def split_pairs(res: Refined, tpl: Template, ok: np.ndarray, *, min_length: int)
     n = held.sum(1)
     out = []
     for a, b in np.argwhere(close):
-        if min(n[a], n[b]) < min_length:
+        if min(n[a], n[b]) < min_frames:
             continue
         if (held[a] & held[b]).sum() < SPLIT_TOGETHER * min(n[a], n[b]):
             out.append((int(a), int(b), int(n[a]), int(n[b])))
@@ -932,7 +935,7 @@ def judge(result, first: Refined, seeds: list[Seed], *, alternatives=(), alterna
     spacing = template_spacing(tpl) * scale
     free = _free_positions(first, int(rate), max(int(rate), len(first.tracklets.compact) // 4), spacing)
     model = RestModel(first.rest, tpl, ok)
-    margin = model.margins(free, split_pairs(first, tpl, ok, min_length=int(rate)))
+    margin = model.margins(free, split_pairs(first, tpl, ok, min_frames=int(rate)))
     label_conf = np.clip((margin - MARGIN_NONE) / (MARGIN_SURE - MARGIN_NONE), 0.0, 1.0)
     misplaced = misplaced_share(first, model)
     agreeing = _seed_agreement(first, seeds)
