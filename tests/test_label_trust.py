@@ -642,6 +642,36 @@ def test_another_labs_take_with_a_template_created_from_the_subjects_other_take(
 
 
 
+@pytest.mark.shared
+def test_a_marker_its_prediction_left_is_not_cut_off(monkeypatch):
+    """AnimFace nose take, 41 markers, near ghosts and bursty occlusion
+    (``occlusion_ghosts`` seed 1), with the shape model fitted on frames with
+    three labels hidden at most, which miss a held jaw opening: the model
+    extrapolates Eyebrow_Center 20-28 mm (2.5 gates) from its marker, which
+    stays 7 mm from its mean place.  A prediction leaving the marker is not
+    the marker leaving the face: without that check the `leave` cut took
+    the label off its marker for 113 frames, at confidence 0.95."""
+    import facemesh.core.shape as shape
+    from facemesh.template import create_template
+
+    monkeypatch.setattr(shape, "NEAR_HIDDEN", 0.0)
+    tpl = create_template(_animface("eyebrows", False), name="subject").template
+    cap = _animface("nose", False)
+    names = [n.split(":")[-1] for n in cap.names]
+    pts = cap.points[:, [names.index(l) for l in tpl.labels]]
+    truth = np.tile(np.arange(tpl.n_labels), (cap.n_frames, 1))
+    st = apply_stress("occlusion_ghosts", (pts, truth, tpl.labels, cap.rate), seed=1)
+    k = tpl.labels.index("Eyebrow_Center")
+
+    def missed(res):
+        return int(((st.truth[:, k] >= 0) & (res.assignment[:, k] < 0)).sum())
+
+    res, f1 = _score(st, tpl)
+    assert missed(res) == 0 and f1 >= 0.999
+    off, _ = _score(st, tpl, home=False)
+    assert missed(off) > 50
+
+
 def test_a_chain_around_a_missing_marker_is_not_sure():
     """The Nose marker missing from the take, on a face whose nose sits 11 mm
     higher than the template's: the Nose label on CLipUp's marker and CLipUp

@@ -314,14 +314,16 @@ def robust_pose(X: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, sc
 
 
 def _splits(tr: Tracklets, own: np.ndarray, rows: np.ndarray, D: np.ndarray, lab: np.ndarray,
-            gates: np.ndarray, *, leave: float, leave_frames: int, swaps: bool = True) -> np.ndarray:
+            gates: np.ndarray, *, leave: float, leave_frames: int, swaps: bool = True,
+            home: np.ndarray | None = None) -> np.ndarray:
     """(P,) bool: where to cut labelled tracklets.
 
     * swap: another label fits the point clearly better than its own (a swap
       that linking did not catch);
     * leaving: the point is more than ``leave`` gates from its prediction for
       ``leave_frames`` frames in a row (a marker falling off the face); the
-      cut goes where it first left its gate.
+      cut goes where it first left its gate.  Points ``home`` ((P,) bool,
+      :func:`at_home`) do not count as leaving.
 
     ``rows`` must hold every labelled point outside its gate, with its
     distances from every label in ``D``.
@@ -338,6 +340,8 @@ def _splits(tr: Tracklets, own: np.ndarray, rows: np.ndarray, D: np.ndarray, lab
     if swaps:
         stray[pts] = (other < 1.0) & (other * 2 < own[pts] / own_gate[pts])
     far = (lab >= 0) & (own > leave * own_gate)
+    if home is not None:
+        far &= ~home
     far &= _run_length(far, tr.tracklet) >= leave_frames
     # the whole excursion outside the gate goes, from where the marker left it
     out = (lab >= 0) & (own > own_gate)
@@ -345,6 +349,26 @@ def _splits(tr: Tracklets, own: np.ndarray, rows: np.ndarray, D: np.ndarray, lab
     edge = np.zeros(len(lab), bool)
     edge[1:] = (bad[1:] != bad[:-1]) & (tr.tracklet[1:] == tr.tracklet[:-1])
     return edge
+
+
+def at_home(tr: Tracklets, lab: np.ndarray, own: np.ndarray, gates: np.ndarray, R: np.ndarray, t: np.ndarray,
+            reference: np.ndarray, *, leave: float) -> np.ndarray:
+    """(P,) bool: labelled points far from their prediction (more than
+    ``leave`` gates) but within their label's gate of its mean head-fixed
+    place: where the label's marker sits, not off the face.
+
+    A marker that falls or slides off leaves its place on the face; a
+    prediction can leave it too, where the shape model extrapolates to an
+    expression its fitted frames never showed (a brow marker predicted 25 mm
+    off while the jaw opens, with the marker 7 mm from its mean place).
+    Such a point is no evidence that the marker left the face.
+    """
+    cand = (lab >= 0) & (own > leave * gates[np.maximum(lab, 0)])
+    out = np.zeros(len(lab), bool)
+    if cand.any():
+        k = lab[cand]
+        out[cand] = row_norms(tr.head_fixed(R, t, cand) - reference[k]) < gates[k]
+    return out
 
 
 def _labels_after_split(tr: Tracklets, lab: np.ndarray) -> np.ndarray:
@@ -527,8 +551,9 @@ def refine(tr: Tracklets, tlabel: np.ndarray, reference: np.ndarray, tpl: Templa
         gates = label_gates(own, lab, o.gate, N, growth=o.gate_growth)
         rows = np.flatnonzero((lab < 0) | (own > gates[np.maximum(lab, 0)]))
         D = full_rows(tr, pred, rows)
+        home = at_home(tr, lab, own, gates, R, t, reference, leave=o.leave) if o.home else None
         edge = _splits(tr, own, rows, D, lab, gates, leave=o.leave, leave_frames=o.leave_frames,
-                       swaps=o.swap_split)
+                       swaps=o.swap_split, home=home)
         if edge.any():
             tr = split_tracklets(tr, edge)
         pairs = scores(tr, pred, gates, _labels_after_split(tr, lab), rows, D, relaxed=o.relaxed)

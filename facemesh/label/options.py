@@ -43,6 +43,10 @@ class LabelOptions:
         face (a marker falling off): its tracklet is cut there.
     leave_frames : int
         See ``leave``.
+    home : bool
+        A point within its gate of its label's mean head-fixed place is not
+        leaving the face, however far its prediction (a shape model
+        extrapolating an expression its fitted frames never showed).
     handover : float
         A marker that fell off and was stuck back within this distance of its
         old place gets its label back (see
@@ -107,6 +111,7 @@ class LabelOptions:
     relaxed: float = 2.5
     leave: float = 2.5
     leave_frames: int = 3
+    home: bool = True
     handover: float = 0.03
     max_iterations: int = 6
     seeds: int = 5
