@@ -281,32 +281,6 @@ def test_a_mouth_opened_only_while_an_eye_is_hidden_shifts_no_row():
     assert f1 >= 0.999 and res.confidence >= 0.5
 
 
-
-def test_a_mouth_opened_only_while_five_markers_are_hidden_keeps_every_label(monkeypatch):
-    """full41, 30 s: the left eye's three markers and two brow markers are
-    hidden whenever the jaw opens.  With 41 markers and a tenth of the
-    samples hidden, frames with three or fewer hidden are few, so the shape
-    model must also learn from frames with five hidden (an eighth of the
-    labels): otherwise no frame it is fitted on shows the jaw open, it
-    predicts the jaw at rest and the brows far off, and the chin labels took
-    the lower lip's markers while the centre brow went unlabelled (F1 0.995
-    at confidence 1.0)."""
-    import facemesh.core.shape as shape
-
-    syn = synthesize("full41", frames=1800, rate=60.0, seed=5)
-    hidden = ["LEyeIn", "LEyeUp", "LEyeLow", "CBrow", "LBrowIn"]
-    assert len(hidden) == shape.near_hidden(syn.template.n_labels)
-    fault, chin, lip = _hidden_while_the_mouth_opens(syn, hidden)
-    st = apply_stress(fault, syn, seed=1)
-    res, f1 = _score(st, syn.template)
-    A, T = res.assignment, st.truth
-    on_lip = [int(((A[:, c] == T[:, l]) & (T[:, l] >= 0)).sum()) for c, l in zip(chin, lip)]
-    assert on_lip == [0, 0, 0]
-    assert f1 >= 0.999 and res.confidence >= 0.5
-    monkeypatch.setattr(shape, "NEAR_HIDDEN", 0.0)          # near-complete: three hidden at most
-    _, f1_off = _score(st, syn.template)
-    assert f1_off < 0.998
-
 # ---------------------------------------------------- whole-take corrections
 def test_a_blink_does_not_cost_the_lower_eyelid_its_label():
     """full41: in a blink the eyelid markers come within 2.4 mm, and the

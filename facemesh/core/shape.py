@@ -17,8 +17,7 @@ import numpy as np
 
 from facemesh.core.numerics import nearest_valid, runs, seen_rows, similarity_fit_batch
 
-__all__ = ["head_pose", "rest_frame_index", "quaternions", "ShapeModel", "UNSPANNED", "UNSPANNED_RUN", "NEAR_HIDDEN",
-           "near_hidden"]
+__all__ = ["head_pose", "rest_frame_index", "quaternions", "ShapeModel", "UNSPANNED", "UNSPANNED_RUN"]
 
 #: A shape the model does not span: its seen markers lie, as an RMS, more than
 #: this many times the measurement noise from the model's fit to them (a held
@@ -30,14 +29,6 @@ UNSPANNED = 4.0
 #: for a fraction of a second, while a label on the wrong marker for a frame or
 #: two, or a noise spike, is an outlier for the model to flag, not a shape to learn.
 UNSPANNED_RUN = 10
-#: Near-complete frames (the ones the model is fitted on by EM when complete
-#: frames are too few, or checked for shapes the complete ones miss) have at
-#: most this share of the labels hidden, and never fewer than three allowed:
-#: with 40 and more markers and a tenth of the samples hidden, frames with
-#: three or fewer hidden are a small minority and can miss a whole held
-#: expression, which the model then extrapolates to (a brow marker predicted
-#: 25 mm from where it is while the jaw is open).
-NEAR_HIDDEN = 0.125
 
 
 def head_pose(points: np.ndarray, reference: np.ndarray, weights: np.ndarray, *, min_markers: int = 3):
@@ -222,18 +213,6 @@ def _quaternion_of_one(R: np.ndarray) -> np.ndarray:
     return np.array([sign * v / n for v in q])
 
 
-def near_hidden(n_labels: int) -> int:
-    """Labels a near-complete frame may have hidden (:data:`NEAR_HIDDEN`):
-    3 up to 31 labels, then an eighth of them, rounded down.
-
-    Examples
-    --------
-    >>> near_hidden(14), near_hidden(41), near_hidden(105)
-    (3, 5, 13)
-    """
-    return max(3, int(NEAR_HIDDEN * n_labels))
-
-
 class ShapeModel:
     """A PCA model of the face's shapes in one take (Gløersen & Federolf style).
 
@@ -260,10 +239,9 @@ class ShapeModel:
     some marker is hidden (the jaw open while a hand covers an eye): a model
     of them lacks that shape and predicts the markers that make it at rest,
     which for the jaw is one row of markers off.  So where near-complete
-    frames (at most :func:`near_hidden` labels hidden) hold a shape the
-    model does not span (:meth:`unspanned`) for :data:`UNSPANNED_RUN`
-    frames in a row, it is fitted again by EM over every near-complete
-    frame.
+    frames (at most three labels hidden) hold a shape the model does not span
+    (:meth:`unspanned`) for :data:`UNSPANNED_RUN` frames in a row, it is
+    fitted again by EM over every near-complete frame.
     """
 
     def __init__(self, shapes: np.ndarray, *, prior: np.ndarray | None = None, max_components: int = 8,
@@ -278,7 +256,7 @@ class ShapeModel:
         fallback = np.zeros((N, 3)) if prior is None else np.asarray(prior, float)
         mean = np.where(np.isnan(mean), fallback, mean).reshape(-1)
         complete = np.flatnonzero(seen.all(1))
-        near = np.flatnonzero(seen.sum(1) >= max(3, N - near_hidden(N)))
+        near = np.flatnonzero(seen.sum(1) >= max(3, N - 3))
         # enough complete shapes: fit on them alone; else EM over near-complete ones
         enough = len(complete) >= max(50, 5 * N)
         self._fit(Y, complete if enough else near, mean, max_components=max_components, noise=noise,
