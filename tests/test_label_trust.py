@@ -617,18 +617,16 @@ def test_another_labs_take_with_a_template_created_from_the_subjects_other_take(
 
 
 @pytest.mark.shared
-def test_a_marker_its_prediction_left_is_not_cut_off(monkeypatch):
+def test_a_marker_its_prediction_left_is_not_cut_off():
     """AnimFace nose take, 41 markers, near ghosts and bursty occlusion
-    (``occlusion_ghosts`` seed 1), with the shape model fitted on frames with
-    three labels hidden at most, which miss a held jaw opening: the model
-    extrapolates Eyebrow_Center 20-28 mm (2.5 gates) from its marker, which
-    stays 7 mm from its mean place.  A prediction leaving the marker is not
-    the marker leaving the face: without that check the `leave` cut took
-    the label off its marker for 113 frames, at confidence 0.95."""
-    import facemesh.core.shape as shape
+    (``occlusion_ghosts`` seed 1).  The shape model is fitted on the frames
+    with three labels hidden at most, and they miss a held jaw opening: the
+    model extrapolates Eyebrow_Center 20-28 mm (2.5 gates) from its marker,
+    which stays 7 mm from its mean place.  A prediction leaving the marker
+    is not the marker leaving the face: without that check the `leave` cut
+    took the label off its marker for 113 frames, at confidence 0.95."""
     from facemesh.template import create_template
 
-    monkeypatch.setattr(shape, "NEAR_HIDDEN", 0.0)
     tpl = create_template(_animface("eyebrows", False), name="subject").template
     cap = _animface("nose", False)
     names = [n.split(":")[-1] for n in cap.names]
