@@ -50,6 +50,7 @@ SWITCHES = {
     "per-label gates": dict(gate_growth=1.0),
     "unambiguous tracklets beyond the gate": dict(relaxed=1.0),
     "cut where a marker leaves the face": dict(leave=float("inf")),
+    "no cut where a marker is at home": dict(home=False),
     "swap split": dict(swap_split=False),
     "slivers cut out of a long tracklet's label": dict(contest=False),
     "handover to a replaced marker": dict(handover=0.0),
