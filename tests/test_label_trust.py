@@ -581,20 +581,18 @@ def test_a_face_that_left_the_view_has_seeds_on_both_sides_of_the_break():
 
 
 @pytest.mark.shared
-@pytest.mark.parametrize("take", ["alzar_cejas1", "mover_cachete_derecho1"])
-def test_seeds_on_both_sides_of_a_break_that_all_agree_leave_the_labelling_sure(shared_data, take):
-    """Leave and return, seed 1: the seeds before and after the break share
-    no tracklet, so they form two groups, and each group's labelling is
-    wrong where its seeds do not look, equally so: a near tie between two
-    labellings.  The one kept agrees with every sure seed (on
-    mover_cachete_derecho1 one more seed, registered at 0.21, disagrees);
-    the tie says nothing about it, and the labelling is right and sure."""
-
-    tpl = load_template(f"face{json.loads((DATA / 'labels' / f'{take}.json').read_text())['layout']}")
+def test_seeds_on_both_sides_of_a_break_that_all_agree_leave_the_labelling_sure(shared_data):
+    """alzar_cejas1, leave and return, seed 1: the seeds before and after
+    the break share no tracklet, so they form two groups, and each group's
+    labelling is wrong where its seeds do not look, equally so: a near tie
+    between two labellings.  The one kept agrees with all five seeds; the
+    tie says nothing about it, and the labelling is right and sure."""
+    tpl = load_template("face14")
+    take = "alzar_cejas1"
     data = load_take(DATA / f"{take}.csv", DATA / "labels" / f"{take}.json", labels=tpl.labels)
     st = apply_stress("leave_and_return", data, seed=1)
     res, f1 = _score(st, tpl)
-    assert f1 >= 0.999 and res.verdict.seeds_agreeing >= res.verdict.seeds - 1
+    assert f1 >= 0.999 and res.verdict.seeds_agreeing == res.verdict.seeds
     assert res.confidence >= 0.5, res.verdict.problems
 
 

@@ -14,15 +14,6 @@ from facemesh.register import Registration, register, register_frames
 from facemesh.template import Template
 
 
-#: Registration confidence at which a seed is sure: it may overrule the
-#: labelling where it disagrees (``offline._check_seeds``), and a near tie
-#: between seed groups does not make a labelling that every sure seed
-#: agrees with unsure.  On the stress takes, seeds with a ring of lip labels
-#: turned by one marker (min10) registered at 0.54-0.56; seeds on the far
-#: side of a break that were right, at 0.81-0.91.
-SURE_SEED = 0.7
-
-
 @dataclass(frozen=True)
 class Seed:
     """The template registered on one frame of the take.

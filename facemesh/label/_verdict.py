@@ -30,7 +30,7 @@ import numpy as np
 
 from facemesh.core.numerics import rbf_offsets, similarity_fit_batch
 from facemesh.label._hindsight import Refined
-from facemesh.label._seeding import SURE_SEED, Seed, template_spacing
+from facemesh.label._seeding import Seed, template_spacing
 from facemesh.template import Template
 
 __all__ = ["Verdict", "judge", "free_alternatives", "template_symmetries", "symmetry_gap", "take_cost", "rest_fit", "template_prediction", "template_misfit", "rest_search",
@@ -841,21 +841,22 @@ def tracklet_swaps(res: Refined, tpl: Template, ok: np.ndarray, *, min_length: i
     return new if changed else None
 
 
-def _seed_agrees(first: Refined, seeds: list[Seed], overruled=()) -> np.ndarray:
-    """(S,) bool: the seeds whose labels the final labelling keeps on at
-    least 90 % of their assigned points, those whose frames are in
-    ``overruled`` (their labels were imposed on a labelling that had
-    overruled them) left out."""
+def _seed_agreement(first: Refined, seeds: list[Seed], overruled=()) -> int:
+    """Seeds whose labels the final labelling keeps on at least 90 % of
+    their assigned points, those whose frames are in ``overruled`` (their
+    labels were imposed on a labelling that had overruled them) left out."""
     lab = first.tlabel[first.tracklets.tracklet]
-    out = np.zeros(len(seeds), bool)
-    for i, s in enumerate(seeds):
+    agree = 0
+    for s in seeds:
+        if int(s.frame) in overruled:
+            continue
         a = s.registration.assignment
         ok = a >= 0
-        if int(s.frame) in overruled or not ok.any():
+        if not ok.any():
             continue
         final = lab[s.points[a[ok]]]
-        out[i] = (final == np.flatnonzero(ok)).mean() >= 0.9
-    return out
+        agree += int((final == np.flatnonzero(ok)).mean() >= 0.9)
+    return agree
 
 
 def _extra_points(res: Refined, N: int, min_length: int) -> float:
@@ -889,18 +890,16 @@ def lost_frames(result) -> tuple:
     return (float(lost.mean()) if len(lost) else 0.0), (int(idx[0]) if len(idx) else -1)
 
 
-def _caps(result, first: Refined, seeds: list, agrees: np.ndarray, ok: np.ndarray, alternatives,
+def _caps(result, first: Refined, seeds: list, agreeing: int, ok: np.ndarray, alternatives,
           alternative_share: float) -> list:
     """``(cap, reason)``: the whole-take reasons the confidence may not
     exceed ``cap``, each with the words that say so."""
     tpl = result.template
     caps = []
-    agreeing = int(agrees.sum())
     if len(seeds) >= 4 and agreeing <= len(seeds) // 4:   # the window's evidence overruled most seeds
         caps.append((MINORITY_CONFIDENCE, f"only {agreeing} of the {len(seeds)} seed frames agree with it"))
-    sure = np.array([s.registration.confidence >= SURE_SEED for s in seeds], bool)
-    if len(alternatives) > 1 and alternative_share >= ALT_SHARE and not (sure.any() and agrees[sure].all()):
-        # (every sure seed agreeing with the labelling: the other one differed where no sure seed looks)
+    if len(alternatives) > 1 and alternative_share >= ALT_SHARE and agreeing < len(seeds):
+        # (every seed agreeing with the labelling: the other labelling differed only where no seed looks)
         caps.append((float(np.clip((alternatives[1] - alternatives[0]) / ALT_GAP_SURE, 0.0, 1.0)),
                      "the seed frames found two labellings of the whole take that fit nearly as well (a layout "
                      "that looks the same turned over?); a template with more markers off its symmetry would "
@@ -956,12 +955,11 @@ def judge(result, first: Refined, seeds: list[Seed], *, alternatives=(), alterna
     margin = model.margins(free, split_pairs(first, tpl, ok, min_frames=int(rate)))
     label_conf = np.clip((margin - MARGIN_NONE) / (MARGIN_SURE - MARGIN_NONE), 0.0, 1.0)
     misplaced = misplaced_share(first, model)
-    agrees = _seed_agrees(first, seeds, overruled)
-    agreeing = int(agrees.sum())
+    agreeing = _seed_agreement(first, seeds, overruled)
     c_seeds = 0.75 + 0.25 * agreeing / len(seeds) if len(seeds) > 1 else 0.9
     confidence = (float(label_conf.min()) if N else 0.0) * c_seeds
     confidence *= float(np.clip(1.0 - misplaced / MAX_MISPLACED, 0.0, 1.0))
-    caps = _caps(result, first, seeds, agrees, ok, alternatives, alternative_share)
+    caps = _caps(result, first, seeds, agreeing, ok, alternatives, alternative_share)
     confidence = min([confidence] + [c for c, _ in caps])
     never = [l for l, s in zip(tpl.labels, result.stats.seen) if not s > 0]
     extra = _extra_points(first, N, min_length=int(rate))

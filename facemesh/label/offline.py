@@ -35,7 +35,6 @@ from facemesh.core.numerics import nearest_valid
 from facemesh.errors import LabellingError, RegistrationError
 from facemesh.label._hindsight import Refined, refine
 from facemesh.label._seeding import (
-    SURE_SEED,
     Seed,
     agreement,
     frame_points,
@@ -255,9 +254,8 @@ def _check_breaks(run: "_Run", res: Refined, *, most: int = 4) -> Refined:
     return res
 
 
-def _check_seeds(run: "_Run", res: Refined, *, agree: float = 0.9) -> Refined:
-    """Give each sure seed (registration confidence at least
-    :data:`~facemesh.label._seeding.SURE_SEED`) the
+def _check_seeds(run: "_Run", res: Refined, *, agree: float = 0.9, sure: float = 0.7) -> Refined:
+    """Give each sure seed (registration confidence at least ``sure``) the
     labelling overrules its say: where fewer than
     ``agree`` of the tracklets through a seed frame keep the seed's labels,
     clear the labels of the tracklets that lie within the frames the
@@ -271,7 +269,7 @@ def _check_seeds(run: "_Run", res: Refined, *, agree: float = 0.9) -> Refined:
     tpl = run.template
     best = take_cost(res, tpl)
     for seed in run.seeds:
-        if seed.registration.confidence < SURE_SEED:  # a doubtful registration (a ring of lip markers turned
+        if seed.registration.confidence < sure:      # a doubtful registration (a ring of lip markers turned
             continue                                  # by one, on a small layout) must not overrule the take
         tr = res.tracklets              # splits keep the points' order, so the seed's points still index them
         lab = seed_labels(tr, seed.points, seed.registration)
