@@ -580,22 +580,6 @@ def test_a_face_that_left_the_view_has_seeds_on_both_sides_of_the_break():
     assert f1 >= 0.999
 
 
-@pytest.mark.shared
-def test_seeds_on_both_sides_of_a_break_that_all_agree_leave_the_labelling_sure(shared_data):
-    """alzar_cejas1, leave and return, seed 1: the seeds before and after
-    the break share no tracklet, so they form two groups, and each group's
-    labelling is wrong where its seeds do not look, equally so: a near tie
-    between two labellings.  The one kept agrees with all five seeds; the
-    tie says nothing about it, and the labelling is right and sure."""
-    tpl = load_template("face14")
-    take = "alzar_cejas1"
-    data = load_take(DATA / f"{take}.csv", DATA / "labels" / f"{take}.json", labels=tpl.labels)
-    st = apply_stress("leave_and_return", data, seed=1)
-    res, f1 = _score(st, tpl)
-    assert f1 >= 0.999 and res.verdict.seeds_agreeing == res.verdict.seeds
-    assert res.confidence >= 0.5, res.verdict.problems
-
-
 def test_a_doubtful_seed_does_not_overrule_the_take():
     """min10, every fault at once: two seeds (registration confidence 0.54
     and 0.56) had the lip ring turned by one marker.  Put back, their labels

@@ -898,8 +898,7 @@ def _caps(result, first: Refined, seeds: list, agreeing: int, ok: np.ndarray, al
     caps = []
     if len(seeds) >= 4 and agreeing <= len(seeds) // 4:   # the window's evidence overruled most seeds
         caps.append((MINORITY_CONFIDENCE, f"only {agreeing} of the {len(seeds)} seed frames agree with it"))
-    if len(alternatives) > 1 and alternative_share >= ALT_SHARE and agreeing < len(seeds):
-        # (every seed agreeing with the labelling: the other labelling differed only where no seed looks)
+    if len(alternatives) > 1 and alternative_share >= ALT_SHARE:
         caps.append((float(np.clip((alternatives[1] - alternatives[0]) / ALT_GAP_SURE, 0.0, 1.0)),
                      "the seed frames found two labellings of the whole take that fit nearly as well (a layout "
                      "that looks the same turned over?); a template with more markers off its symmetry would "
