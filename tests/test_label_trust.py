@@ -564,51 +564,6 @@ def test_a_replaced_marker_nearer_a_neighbours_place_does_not_swap_the_neighbour
     assert f1 >= 0.999
 
 
-def test_a_face_that_left_the_view_has_seeds_on_both_sides_of_the_break():
-    """full41: the face slides out of view at frame 808 and comes back 18
-    degrees turned at 1177.  Seed frames chosen by score alone all fell
-    after the break (the frames on either side score within 2 %); the first
-    part's labels then came from predictions at the second part's pose: the
-    first 808 frames mirrored, F1 0.57.  A frame no seed's tracklet reaches
-    is seeded first, and that seed, overruled by the others' labelling,
-    gets its say (``_check_seeds``)."""
-    syn = synthesize("full41", frames=2000, rate=90.0, seed=51)
-    st = apply_stress("leave_and_return", syn, seed=1)
-    res, f1 = _score(st, syn.template)
-    early = slice(0, 800)
-    assert (res.assignment[early] == st.truth[early]).mean() > 0.999
-    assert f1 >= 0.999
-
-
-def test_a_doubtful_seed_does_not_overrule_the_take():
-    """min10, every fault at once: two seeds (registration confidence 0.54
-    and 0.56) had the lip ring turned by one marker.  Put back, their labels
-    fitted the whole take better by the window's cost and the result was
-    sure and wrong (F1 0.56 at confidence 0.83); a seed overrules only when
-    its registration is sure."""
-    syn = synthesize("min10", frames=2000, rate=90.0, seed=50)
-    st = apply_stress("everything", syn, seed=0)
-    res, f1 = _score(st, syn.template)
-    assert f1 >= 0.999 or res.confidence < 0.5, (f1, res.confidence)
-
-
-@pytest.mark.shared
-def test_a_sure_seed_before_a_break_labels_its_side(shared_data):
-    """mover_cachete_derecho2, leave and return, seed 11: four seeds after
-    the break agree, the fifth (frame 0, registration confidence 0.81) sees
-    the face before it, where the labelling carried over from the others
-    had 15 of its 19 labels wrong (F1 0.81).  Its labels, put back and
-    refined, fit the whole take better and are kept; it does not count as
-    agreeing."""
-    tpl = load_template("face19")
-    take = "mover_cachete_derecho2"
-    data = load_take(DATA / f"{take}.csv", DATA / "labels" / f"{take}.json", labels=tpl.labels)
-    st = apply_stress("leave_and_return", data, seed=11)
-    res, f1 = _score(st, tpl)
-    assert f1 >= 0.999 and res.confidence >= 0.5, (f1, res.confidence)
-    assert res.verdict.seeds_agreeing == res.verdict.seeds - 1
-
-
 @pytest.mark.parametrize("layout, kind", [("min10", "occlusion_ghosts"), ("dense60", "leave_and_return")])
 def test_a_labelling_that_lost_the_face_says_so(layout, kind):
     """Takes on which the labeller loses the face for the last third (six of

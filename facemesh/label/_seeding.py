@@ -41,10 +41,7 @@ def seed_frames(tr: Tracklets, F: int, N: int, count: int, *, near: float) -> np
     A good seed frame shows the face whole and alone: its points belong to
     long tracklets, it has as many points as the take usually has, and no
     two of its points are closer than ``near`` metres (a ghost beside a
-    marker).  Frames at least ``F / (2 count)`` apart are picked, and a frame
-    most of whose points lie on no tracklet through the frames already picked
-    goes first (the face left the view and came back: the seeds must see
-    both sides of the break).
+    marker).  Frames at least ``F / (2 count)`` apart are picked.
     """
     ln = tr.length[tr.tracklet].astype(float)
     score = np.bincount(tr.frame, weights=np.minimum(ln, F / 4), minlength=F)   # sums as np.add.at's
@@ -58,17 +55,10 @@ def seed_frames(tr: Tracklets, F: int, N: int, count: int, *, near: float) -> np
     order = np.r_[top[~crowded], top[crowded], order[len(top):]]  # crowded frames last
     few = np.flatnonzero(n[order] < 4)
     order = order[: few[0]] if len(few) else order   # frames after the first with < 4 points are not tried
-    # a frame most of whose points are on no picked frame's tracklet (the face left the view and
-    # came back, so no tracklet reaches it) goes before the others
-    seeded = np.zeros(tr.n, bool)
     picked = []
     while len(order) and len(picked) < count:
-        reach = np.bincount(tr.frame, weights=seeded[tr.tracklet], minlength=F)
-        alone = order[reach[order] < 0.5 * n[order]]
-        f = int(alone[0]) if len(alone) else int(order[0])
-        picked.append(f)
-        seeded[tr.tracklet[tr.frame == f]] = True
-        order = order[np.abs(order - f) > F / (2 * count)]
+        picked.append(int(order[0]))
+        order = order[np.abs(order - order[0]) > F / (2 * count)]
     return np.array(picked, dtype=int)
 
 

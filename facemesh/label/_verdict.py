@@ -841,15 +841,12 @@ def tracklet_swaps(res: Refined, tpl: Template, ok: np.ndarray, *, min_length: i
     return new if changed else None
 
 
-def _seed_agreement(first: Refined, seeds: list[Seed], overruled=()) -> int:
+def _seed_agreement(first: Refined, seeds: list[Seed]) -> int:
     """Seeds whose labels the final labelling keeps on at least 90 % of
-    their assigned points, those whose frames are in ``overruled`` (their
-    labels were imposed on a labelling that had overruled them) left out."""
+    their assigned points."""
     lab = first.tlabel[first.tracklets.tracklet]
     agree = 0
     for s in seeds:
-        if int(s.frame) in overruled:
-            continue
         a = s.registration.assignment
         ok = a >= 0
         if not ok.any():
@@ -917,8 +914,7 @@ def _caps(result, first: Refined, seeds: list, agreeing: int, ok: np.ndarray, al
     return caps
 
 
-def judge(result, first: Refined, seeds: list[Seed], *, alternatives=(), alternative_share: float = 1.0,
-          overruled=()) -> Verdict:
+def judge(result, first: Refined, seeds: list[Seed], *, alternatives=(), alternative_share: float = 1.0) -> Verdict:
     """Judge a labelling (see the module docstring).
 
     Parameters
@@ -935,9 +931,6 @@ def judge(result, first: Refined, seeds: list[Seed], *, alternatives=(), alterna
         Share of the labelled points on which the best two of those
         labellings differ: a near tie matters only where they differ on
         much of the face (``ALT_SHARE``), not on a label or two.
-    overruled : collection of int
-        Frames of seeds whose labels were put back on a labelling that had
-        overruled them: they do not count as agreeing.
 
     Returns
     -------
@@ -954,7 +947,7 @@ def judge(result, first: Refined, seeds: list[Seed], *, alternatives=(), alterna
     margin = model.margins(free, split_pairs(first, tpl, ok, min_frames=int(rate)))
     label_conf = np.clip((margin - MARGIN_NONE) / (MARGIN_SURE - MARGIN_NONE), 0.0, 1.0)
     misplaced = misplaced_share(first, model)
-    agreeing = _seed_agreement(first, seeds, overruled)
+    agreeing = _seed_agreement(first, seeds)
     c_seeds = 0.75 + 0.25 * agreeing / len(seeds) if len(seeds) > 1 else 0.9
     confidence = (float(label_conf.min()) if N else 0.0) * c_seeds
     confidence *= float(np.clip(1.0 - misplaced / MAX_MISPLACED, 0.0, 1.0))

@@ -254,23 +254,18 @@ def _check_breaks(run: "_Run", res: Refined, *, most: int = 4) -> Refined:
     return res
 
 
-def _check_seeds(run: "_Run", res: Refined, *, agree: float = 0.9, sure: float = 0.7) -> Refined:
-    """Give each sure seed (registration confidence at least ``sure``) the
-    labelling overrules its say: where fewer than
+def _check_seeds(run: "_Run", res: Refined, *, agree: float = 0.9) -> Refined:
+    """Give each seed the labelling overrules its say: where fewer than
     ``agree`` of the tracklets through a seed frame keep the seed's labels,
     clear the labels of the tracklets that lie within the frames the
     disagreeing ones span, put the seed's labels back on them and refine;
     keep the refinement when the whole take supports it better
     (:func:`~facemesh.label._verdict.take_cost`).  A fast head shake can
     slide a stretch of the take one marker along while the seeds elsewhere
-    agree with each other: a seed frame inside the stretch is the evidence.
-    A seed whose labels are so put back is recorded in ``run.overruled``:
-    the verdict does not count it among the seeds that agree."""
+    agree with each other: a seed frame inside the stretch is the evidence."""
     tpl = run.template
     best = take_cost(res, tpl)
     for seed in run.seeds:
-        if seed.registration.confidence < sure:      # a doubtful registration (a ring of lip markers turned
-            continue                                  # by one, on a small layout) must not overrule the take
         tr = res.tracklets              # splits keep the points' order, so the seed's points still index them
         lab = seed_labels(tr, seed.points, seed.registration)
         through = np.flatnonzero(lab >= 0)
@@ -285,7 +280,6 @@ def _check_seeds(run: "_Run", res: Refined, *, agree: float = 0.9, sure: float =
         cost = take_cost(new, tpl)
         if cost < best:
             res, best = new, cost
-            run.overruled.add(int(seed.frame))   # its agreement now is of its own making: it vouches no more
     return res
 
 
@@ -317,7 +311,6 @@ class _Run:
         self.first: Refined | None = None
         self.template_rotation = None
         self.alternatives: list = []
-        self.overruled: set = set()      # frames of seeds whose labels were put back (_check_seeds)
         self.alternative_share = 0.0
         self.ghosts = self.n_tracklets = self.iterations = 0
         self.done, self.total = 0, 1
@@ -434,7 +427,7 @@ class _Run:
             registration=seed.registration, seed_frame=int(seed.frame), stats=label_stats(self.assign, self.resid),
             ghost_samples=self.ghosts, n_tracklets=self.n_tracklets, iterations=self.iterations,
         )
-        verdict = judge(result, self.first, self.seeds, alternatives=self.alternatives, overruled=self.overruled,
+        verdict = judge(result, self.first, self.seeds, alternatives=self.alternatives,
                         alternative_share=self.alternative_share)
         result.confidence = verdict.confidence
         result.verdict = verdict
