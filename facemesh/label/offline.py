@@ -42,7 +42,6 @@ from facemesh.label._seeding import (
     register_seeds,
     reseed,
     reseed_frame,
-    seed_labels,
 )
 from facemesh.label._verdict import (
     RestModel,
@@ -179,8 +178,6 @@ def _correct(run: "_Run", res: Refined) -> Refined:
     tpl = run.template
     if run.opts.breaks:
         res = _check_breaks(run, res)
-        if run.first is None:                # the seeds were registered on this window
-            res = _check_seeds(run, res)
     seen = _seen_labels(res, tpl.n_labels)
     proposal = rest_search(res, tpl, seen, min_length=int(run.capture.rate))
     if proposal is not None:
@@ -251,35 +248,6 @@ def _check_breaks(run: "_Run", res: Refined, *, most: int = 4) -> Refined:
         new = refine(tr, proposal, res.reference, tpl, rate=rate, options=run.opts)
         if take_cost(new, tpl) < take_cost(res, tpl):
             res = new
-    return res
-
-
-def _check_seeds(run: "_Run", res: Refined, *, agree: float = 0.9) -> Refined:
-    """Give each seed the labelling overrules its say: where fewer than
-    ``agree`` of the tracklets through a seed frame keep the seed's labels,
-    clear the labels of the tracklets that lie within the frames the
-    disagreeing ones span, put the seed's labels back on them and refine;
-    keep the refinement when the whole take supports it better
-    (:func:`~facemesh.label._verdict.take_cost`).  A fast head shake can
-    slide a stretch of the take one marker along while the seeds elsewhere
-    agree with each other: a seed frame inside the stretch is the evidence."""
-    tpl = run.template
-    best = take_cost(res, tpl)
-    for seed in run.seeds:
-        tr = res.tracklets              # splits keep the points' order, so the seed's points still index them
-        lab = seed_labels(tr, seed.points, seed.registration)
-        through = np.flatnonzero(lab >= 0)
-        differ = through[res.tlabel[through] != lab[through]]
-        if not len(through) or len(differ) <= (1 - agree) * len(through):
-            continue
-        a, b = int(tr.start[differ].min()), int(tr.stop[differ].max())
-        cleared = res.tlabel.copy()
-        cleared[((tr.start >= a) & (tr.stop <= b)) | (lab >= 0)] = -1
-        new = refine(tr, merge_labels(tr, cleared, lab, tpl.n_labels), res.reference, tpl,
-                     rate=run.capture.rate, options=run.opts)
-        cost = take_cost(new, tpl)
-        if cost < best:
-            res, best = new, cost
     return res
 
 
