@@ -52,7 +52,8 @@ NULL_COST = 36.0
 #: The same price where the take has long-lived points no label holds (extra
 #: markers): a label whose point fits worse than about five typical misfits
 #: may be on an extra marker itself, its own marker missing.  On the stress
-#: takes made from the real captures, correct labellings' worst label was at
+#: takes made from the real captures with extra markers, ghosts or replaced
+#: markers (64 labellings), correct labellings' worst label was at
 #: a chi-square of 10 at most; an absent RLipUp on an extra marker 11 mm
 #: from its place, at 29.
 NULL_COST_FREE = 24.0
