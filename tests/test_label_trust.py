@@ -742,33 +742,3 @@ def test_one_marker_split_between_two_labels_in_time_is_found():
         split.rest[k] = tr.position[lab == k].mean(0)
     assert [p[:2] for p in split_pairs(split, tpl, ok, min_frames=60)] == [tuple(sorted((a, b)))]
 
-
-def test_a_label_far_off_its_place_is_not_sure_when_the_take_has_extra_markers():
-    """RLipUp's marker missing, its label on an extra marker well off its
-    place (a chi-square of 26-32 on the rest shape, about five typical
-    misfits), another extra marker free: the label may well be on an extra
-    marker itself, so "RLipUp not there" is the alternative to beat, at the
-    lower price :data:`NULL_COST_FREE`.  Without free points the same label
-    is judged against :data:`NULL_COST`; the other labels stay sure."""
-    from facemesh.label._verdict import NULL_COST, NULL_COST_FREE
-
-    tpl = load_template("face19")
-    k = tpl.index("RLipUp")
-    face = _rest(tpl, np.random.default_rng(7), noise=0.002)
-    ok = np.ones(tpl.n_labels, bool)
-    for d in np.arange(0.004, 0.03, 0.0005):
-        off = face.copy()
-        off[k] += [d, -0.5 * d, 0.0]
-        model = RestModel(off, tpl, ok)
-        own = model.cost(np.array([k]), off[[k]])[0]
-        if 26 < own < 32:
-            break
-    else:
-        pytest.fail("no displacement put RLipUp at a chi-square of 26-32")
-    extra = face[tpl.index("Chin")] + [0.0, -0.03, 0.0]      # an extra marker, far from every label
-    with_free = model.margins(extra[None])
-    without = model.margins(np.zeros((0, 3)))
-    assert with_free[k] < 1.0
-    assert without[k] - with_free[k] >= (NULL_COST - NULL_COST_FREE) / 2 - 1e-9
-    others = np.setdiff1d(np.arange(tpl.n_labels), [k, tpl.index("LLipUp")])
-    assert np.median(with_free[others]) > MARGIN_SURE

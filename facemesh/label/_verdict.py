@@ -49,14 +49,6 @@ MAX_MISPLACED = 0.01
 #: Chi-square at which a label fits no better than no marker at all (about
 #: six typical misfits from where the template and the face's symmetry put it).
 NULL_COST = 36.0
-#: The same price where the take has long-lived points no label holds (extra
-#: markers): a label whose point fits worse than about five typical misfits
-#: may be on an extra marker itself, its own marker missing.  On the stress
-#: takes made from the real captures with extra markers, ghosts or replaced
-#: markers (64 labellings), correct labellings' worst label was at
-#: a chi-square of 10 at most; an absent RLipUp on an extra marker 11 mm
-#: from its place, at 29.
-NULL_COST_FREE = 24.0
 #: A label whose labelling is this much more likely (log-likelihood ratio)
 #: than its best alternative is sure (see :meth:`RestModel.margins`).
 MARGIN_SURE = 4.0
@@ -414,9 +406,8 @@ class RestModel:
         one-to-one alternative for it: swapping it with another label, or
         moving it to a long-lived unlabelled point (its marker left free).
         Leaving the label unlabelled is an alternative too, at a chi-square
-        of :data:`NULL_COST` (:data:`NULL_COST_FREE` when there are ``free``
-        points): a label whose own marker fits worse than that is no surer
-        than no label.  So is a chain around a marker missing
+        of :data:`NULL_COST`: a label whose own marker fits worse than that
+        is no surer than no label.  So is a chain around a marker missing
         from the take (:meth:`_chain_margins`), and one marker for each pair
         in ``splits`` (:func:`split_pairs`, :meth:`_split_margins`).  Large
         is sure; zero or less means an alternative fits as well."""
@@ -435,8 +426,7 @@ class RestModel:
             Lf, Uf = np.meshgrid(idx, np.arange(len(free)), indexing="ij")
             move = self.cost(Lf.ravel(), free[Uf.ravel()]).reshape(N, len(free)) - own[:, None]
             best = np.minimum(best, move.min(1))
-        null = NULL_COST if not len(free) else NULL_COST_FREE
-        best = np.minimum(best, null - own)  # or: the label's marker is not there at all
+        best = np.minimum(best, NULL_COST - own)  # or: the label's marker is not there at all
         best = np.minimum(best, self._chain_margins(C, own))
         best = np.minimum(best, self._split_margins(C, own, splits))
         if len(free):
