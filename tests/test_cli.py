@@ -107,3 +107,20 @@ def test_import_and_label_do_not_load_heavy_modules(raw_csv, tmp_path):
     )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert p.stdout.strip() == ""
+
+
+def test_the_label_summary_fits_long_label_names():
+    """Other labs' names (``Leyebrow_Outside``) are longer than the label
+    column's 12 characters: the column widens, the others stay aligned."""
+    from types import SimpleNamespace
+
+    from facemesh.cli._common import format_summary
+
+    row = dict(seen_pct=99.5, gaps=1, longest_gap=3, reidentified=0, swaps_repaired=0, residual_mm=0.4)
+    labels = {"Chin": row, "Leyebrow_Outside": {**row, "seen_pct": 87.25}}
+    summary = dict(template="t", frames=10, seed_frame=0, registration_rms_mm=1.0, registration_confidence=0.9,
+                   confidence=1.0, ghost_samples=0, reidentified=0, swaps_repaired=0, labels=labels)
+    lines = format_summary(SimpleNamespace(summary=lambda: summary)).splitlines()
+    head = next(i for i, l in enumerate(lines) if l.startswith("label"))
+    e = lines[head].index("seen %") + len("seen %")
+    assert [l[:e].split()[-1] for l in lines[head + 1 :]] == ["99.50", "87.25"]

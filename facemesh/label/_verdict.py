@@ -88,9 +88,10 @@ LOST_CONFIDENCE = 0.3
 #: tracklets are seen together in less than :data:`SPLIT_TOGETHER` of the
 #: frames the rarer one holds, may be one marker split between them in time
 #: (:func:`split_pairs`).  On the stress takes made from the real captures
-#: and the synthetic layouts, correct labellings' close pairs were seen
-#: together in 0.89 of those frames and more; a marker split between
-#: RLipLow and CLipLow (and a ghost beside it), in 0.29.
+#: and the synthetic layouts (256 labellings), correct labellings' pairs
+#: closer than 0.9 of the template's distance were seen together in 0.6 of
+#: those frames or more (0.89 or more below 0.7 of it); a marker split
+#: between RLipLow and CLipLow (and a ghost beside it), in 0.29.
 SPLIT_CLOSE = 0.6
 SPLIT_TOGETHER = 0.5
 #: Highest confidence of a labelling that at most one in four seed frames
@@ -387,7 +388,7 @@ class RestModel:
         chain = np.nan_to_num(chain, nan=np.inf)
         return np.minimum(chain.min(0), chain.min(1))    # for the label left out, and the one that moves
 
-    def _split_margins(self, C: np.ndarray, own: np.ndarray, splits) -> np.ndarray:
+    def _split_margins(self, own: np.ndarray, splits) -> np.ndarray:
         """Per label, the chi-square by which its labelling beats one marker
         for each pair of :func:`split_pairs`: the pair's positions merged
         (weighted by the frames each holds) under whichever of the two fits
@@ -428,7 +429,7 @@ class RestModel:
             best = np.minimum(best, move.min(1))
         best = np.minimum(best, NULL_COST - own)  # or: the label's marker is not there at all
         best = np.minimum(best, self._chain_margins(C, own))
-        best = np.minimum(best, self._split_margins(C, own, splits))
+        best = np.minimum(best, self._split_margins(own, splits))
         if len(free):
             pos = np.concatenate([np.nan_to_num(self.reference), free])
             is_free = np.r_[np.zeros(N, bool), np.ones(len(free), bool)]
