@@ -483,6 +483,39 @@ def test_the_face_leaving_and_coming_back_is_registered_again():
     assert f1_off < 0.9
 
 
+def test_the_stretch_before_a_break_is_registered_again_when_every_seed_lies_after_it():
+    """full41: the face leaves the view at frame 808 and comes back turned at
+    1,177; every seed frame lies after the break.  The frames before it took
+    their labels across the break backwards, from a pose carried over it,
+    and came out mirrored (F1 0.57).  The stretch before the first break is
+    registered again like those after it."""
+    syn = synthesize("full41", frames=2000, rate=90.0, seed=51)
+    st = apply_stress("leave_and_return", syn, seed=1)
+    res, f1 = _score(st, syn.template)
+    leave = dict(st.info["steps"])["leave_view"]["start"]
+    assert res.seed_frame > leave + 300      # the scenario: the seeds came after the break
+    assert f1 >= 0.999 and res.confidence >= 0.5
+    _, f1_off = _score(st, syn.template, breaks=False)
+    assert f1_off < 0.9
+
+
+@pytest.mark.shared
+def test_a_face_coming_back_is_registered_where_it_is_settled(shared_data):
+    """A real 14-marker take: the face slides back into view; in its first
+    half second, registrations are unsure (confidence 0.2-0.6) and put the
+    left lower face one marker along, or the face mirrored.  Registering on
+    frames spread over the stretch and keeping the most confident one
+    finds it (F1 0.84 from the first frames)."""
+    tpl = load_template("face14")
+    data = load_take(DATA / "mover_cachete_izquierdo1.csv", DATA / "labels" / "mover_cachete_izquierdo1.json",
+                     labels=tpl.labels)
+    st = apply_stress("leave_and_return", data, seed=1)
+    res, f1 = _score(st, tpl)
+    assert f1 >= 0.999 and res.confidence >= 0.5
+    _, f1_off = _score(st, tpl, breaks=False)
+    assert f1_off < 0.9
+
+
 @pytest.mark.shared
 def test_a_replaced_marker_takes_its_label_back(shared_data):
     """A real take whose marker falls off and is stuck back 2 cm away a

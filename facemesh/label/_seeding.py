@@ -35,21 +35,24 @@ class Seed:
     tlabel: np.ndarray
 
 
-def seed_frames(tr: Tracklets, F: int, N: int, count: int, *, near: float) -> np.ndarray:
+def seed_frames(tr: Tracklets, F: int, N: int, count: int, *, near: float, within=None) -> np.ndarray:
     """Frames to register the template on, best first, spread over the take.
 
     A good seed frame shows the face whole and alone: its points belong to
     long tracklets, it has as many points as the take usually has, and no
     two of its points are closer than ``near`` metres (a ghost beside a
-    marker).  Frames at least ``F / (2 count)`` apart are picked.
+    marker).  Frames at least ``F / (2 count)`` apart are picked; with
+    ``within = (a, b)``, only from frames ``a`` to ``b`` (``F`` is then
+    their number).
     """
     ln = tr.length[tr.tracklet].astype(float)
-    score = np.bincount(tr.frame, weights=np.minimum(ln, F / 4), minlength=F)   # sums as np.add.at's
-    n = np.bincount(tr.frame, minlength=F)
+    score = np.bincount(tr.frame, weights=np.minimum(ln, F / 4), minlength=len(tr.compact))   # as np.add.at's
+    n = np.bincount(tr.frame, minlength=len(tr.compact))
     typical = int(np.median(n[n >= 4])) if (n >= 4).any() else N
     want = min(N, typical) if typical <= N else typical
     score -= np.abs(n - want) * (F / 8)  # prefer frames with the usual number of points
-    order = np.argsort(-score, kind="stable")
+    a, b = (0, len(tr.compact)) if within is None else within
+    order = a + np.argsort(-score[a:b], kind="stable")
     top = order[: max(8 * count, 64)]
     crowded = _crowded(tr, near, top)
     order = np.r_[top[~crowded], top[crowded], order[len(top):]]  # crowded frames last
@@ -165,6 +168,27 @@ def reseed_frame(tr: Tracklets, tlabel: np.ndarray, N: int, tried: list, *, spac
     score = np.bincount(tr.frame[free], weights=tr.length[tr.tracklet[free]], minlength=F)
     score[~poor] = -1
     return int(np.argmax(score))
+
+
+def reseed_stretch(tr: Tracklets, tlabel: np.ndarray, tpl: Template, a: int, b: int, *, count: int = 3,
+                   near=None) -> np.ndarray | None:
+    """:func:`reseed` on frames ``a`` to ``b``: the template registered on up
+    to ``count`` seed frames spread over them (within 90 degrees of ``near``
+    when given, and freely), the most confident registration giving its
+    labels.  Right after the face comes back into view, a frame can show
+    it in motion or half in: one frame is not trusted to decide."""
+    frames = seed_frames(tr, b - a, tpl.n_labels, count, near=0.5 * template_spacing(tpl), within=(a, b))
+    points = [frame_points(tr, f) for f in frames]
+    best = None
+    for rotation in ([near] if near is not None else []) + [None]:
+        regs = register_frames(tpl, [p for _, p in points], near=rotation)
+        for (idx, _), reg in zip(points, regs):
+            if not isinstance(reg, RegistrationError) and (best is None or reg.confidence > best[1].confidence):
+                best = (idx, reg)
+    if best is None:
+        return None
+    new = merge_labels(tr, tlabel, seed_labels(tr, *best), tpl.n_labels)
+    return None if np.array_equal(new, tlabel) else new
 
 
 def reseed(tr: Tracklets, tlabel: np.ndarray, tpl: Template, f: int, *, near=None) -> np.ndarray | None:

@@ -37,11 +37,11 @@ from facemesh.label._hindsight import Refined, refine
 from facemesh.label._seeding import (
     Seed,
     agreement,
-    frame_points,
     merge_labels,
     register_seeds,
     reseed,
     reseed_frame,
+    reseed_stretch,
 )
 from facemesh.label._verdict import (
     RestModel,
@@ -231,24 +231,34 @@ def _check_breaks(run: "_Run", res: Refined, *, most: int = 4) -> Refined:
     labeller's predictions come from a head pose carried over from before
     it, and can put every label after it one marker along."""
     tpl, rate = run.template, run.capture.rate
-    segments = sorted(breaks(res, min_length=int(rate)), key=lambda ab: ab[0] - ab[1])[:most]
-    for a, b in segments:
+    for a, b in _unseeded_stretches(run, res, most=most):
         tr = res.tracklets
-        points = np.bincount(tr.frame, weights=(tr.length[tr.tracklet] >= 10), minlength=len(tr.compact))
-        g = a + int(np.argmax(points[a : min(a + int(rate), b)]))
+        inside = (tr.start >= a) & (tr.stop <= b)
         cleared = res.tlabel.copy()
-        cleared[(tr.start >= a) & (tr.stop <= b)] = -1
-        proposal = reseed(tr, cleared, tpl, g, near=run.orientation(res, g))
-        if proposal is None:
-            continue
-        idx, _ = frame_points(tr, g)
-        through = np.unique(tr.tracklet[idx])
-        if np.array_equal(proposal[through], res.tlabel[through]):
+        cleared[inside] = -1
+        proposal = reseed_stretch(tr, cleared, tpl, a, b, near=run.orientation(res, a))
+        given = inside & (proposal >= 0) if proposal is not None else inside
+        if proposal is None or np.array_equal(proposal[given], res.tlabel[given]):
             continue
         new = refine(tr, proposal, res.reference, tpl, rate=rate, options=run.opts)
         if take_cost(new, tpl) < take_cost(res, tpl):
             res = new
     return res
+
+
+def _unseeded_stretches(run: "_Run", res: Refined, *, most: int) -> list[tuple[int, int]]:
+    """The stretches between :func:`breaks` that hold no seed frame, longest
+    first: those after a break and, in the first window, the one before the
+    first break when every seed lies after it (its labels then came across
+    the break backwards)."""
+    rate = int(run.capture.rate)
+    segments = breaks(res, min_length=rate)
+    if run.first is None and segments and segments[0][0] >= rate:
+        segments.insert(0, (0, segments[0][0]))
+    if run.first is None:
+        frames = [s.frame for s in run.seeds]
+        segments = [(a, b) for a, b in segments if not any(a <= f < b for f in frames)]
+    return sorted(segments, key=lambda ab: ab[0] - ab[1])[:most]
 
 
 def _disagreement(a: Refined, b: Refined) -> float:
