@@ -4,6 +4,7 @@ templates and labellings that are wrong."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
@@ -182,6 +183,56 @@ def test_a_face_that_left_the_view_is_found_again_however_it_comes_back():
 
 
 # ------------------------------------------------------------ the verdict
+def test_frames_turned_half_a_turn_from_the_seeds_are_counted():
+    """Analytic: turns of 0, 30, 119, 121 and 180 degrees about a tilted
+    axis; the unmeasured frame (turned, but not measured) is left out."""
+    from scipy.spatial.transform import Rotation
+
+    from facemesh.label._verdict import turned_frames
+
+    axis = np.array([0.3, 1.0, 0.2]) / np.linalg.norm([0.3, 1.0, 0.2])
+    angles = np.radians([0, 30, 119, 121, 180, 170])
+    R = Rotation.from_rotvec(angles[:, None] * axis).as_matrix()
+    valid = np.array([True, True, True, True, True, False])
+    share, first = turned_frames(R, valid)
+    assert share == pytest.approx(2 / 5) and first == 3
+    assert turned_frames(R, valid, angle=25.0) == (pytest.approx(4 / 5), 1)
+
+
+def test_a_stretch_posed_half_a_turn_from_the_seeds_is_not_sure(monkeypatch):
+    """A stretch labelled mirrored (after the face came back into view, the
+    left labels on the right markers) is posed half a turn from the seed
+    frames: a face the cameras see is not.  The verdict of a correct
+    labelling, given the same take with 300 of its frames' head pose
+    turned 160 degrees, is unsure and says so.  (Its points there are then
+    off their labels' places, which the mirrored labelling's are not: that
+    measure is held at none misplaced.)"""
+    from scipy.spatial.transform import Rotation
+
+    import facemesh.label._verdict as verdict
+    import facemesh.label.offline as offline
+    from facemesh.label._verdict import judge
+
+    got = {}
+
+    def spy(result, first, seeds, **kw):
+        got.update(result=result, first=first, seeds=seeds, kw=kw)
+        return judge(result, first, seeds, **kw)
+
+    monkeypatch.setattr(offline, "judge", spy)
+    syn = synthesize("lower17", frames=1200, rate=90.0, seed=50)
+    res = label_capture(syn.capture, syn.template)
+    assert res.confidence >= 0.5 and (res.assignment == syn.truth).all()
+    first = got["first"]
+    R = first.rotation.copy()
+    R[600:900] = Rotation.from_euler("y", 160, degrees=True).as_matrix() @ R[600:900]
+    monkeypatch.setattr(verdict, "misplaced_share", lambda *a, **k: 0.0)
+    assert judge(got["result"], first, got["seeds"], **got["kw"]).confidence >= 0.5
+    turned = judge(got["result"], dataclasses.replace(first, rotation=R), got["seeds"], **got["kw"])
+    assert turned.confidence < 0.5
+    assert any("mirrored" in p for p in turned.problems), turned.problems
+
+
 def _rest(tpl, rng, noise=0.0015):
     return tpl.neutral + rng.normal(0, noise, tpl.neutral.shape)
 
@@ -501,11 +552,13 @@ def test_the_stretch_before_a_break_is_registered_again_when_every_seed_lies_aft
 
 @pytest.mark.shared
 def test_a_face_coming_back_is_registered_where_it_is_settled(shared_data):
-    """A real 14-marker take: the face slides back into view; in its first
+    """A real 14-marker take: the face slides back into view.  In its first
     half second, registrations are unsure (confidence 0.2-0.6) and put the
-    left lower face one marker along, or the face mirrored.  Registering on
-    frames spread over the stretch and keeping the most confident one
-    finds it (F1 0.84 from the first frames)."""
+    left lower face one marker along (F1 0.84 registering there).  Frames
+    spread over the stretch, the most confident registration kept, find it.
+    The head pose it starts from is taken half a second before the break:
+    at the break's edge, from a few markers, it was half a turn off, and
+    the face came out mirrored."""
     tpl = load_template("face14")
     data = load_take(DATA / "mover_cachete_izquierdo1.csv", DATA / "labels" / "mover_cachete_izquierdo1.json",
                      labels=tpl.labels)

@@ -173,10 +173,13 @@ def reseed_frame(tr: Tracklets, tlabel: np.ndarray, N: int, tried: list, *, spac
 def reseed_stretch(tr: Tracklets, tlabel: np.ndarray, tpl: Template, a: int, b: int, *, count: int = 3,
                    near=None) -> np.ndarray | None:
     """:func:`reseed` on frames ``a`` to ``b``: the template registered on up
-    to ``count`` seed frames spread over them (within 90 degrees of ``near``
-    when given, and freely), the most confident registration giving its
-    labels.  Right after the face comes back into view, a frame can show
-    it in motion or half in: one frame is not trusted to decide."""
+    to ``count`` seed frames spread over them, the most confident
+    registration giving its labels.  Right after the face comes back into
+    view, a frame can show it in motion or half in: one frame is not
+    trusted to decide.  Registrations within 90 degrees of ``near`` (the
+    head's orientation on the other side of the break) are taken when there
+    is one: a face turned half round can fit a nearly flat layout about as
+    well, mirrored; free ones only where none is."""
     frames = seed_frames(tr, b - a, tpl.n_labels, count, near=0.5 * template_spacing(tpl), within=(a, b))
     points = [frame_points(tr, f) for f in frames]
     best = None
@@ -185,6 +188,8 @@ def reseed_stretch(tr: Tracklets, tlabel: np.ndarray, tpl: Template, a: int, b: 
         for (idx, _), reg in zip(points, regs):
             if not isinstance(reg, RegistrationError) and (best is None or reg.confidence > best[1].confidence):
                 best = (idx, reg)
+        if best is not None:
+            break
     if best is None:
         return None
     new = merge_labels(tr, tlabel, seed_labels(tr, *best), tpl.n_labels)

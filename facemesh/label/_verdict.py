@@ -34,7 +34,8 @@ from facemesh.label._seeding import Seed, template_spacing
 from facemesh.template import Template
 
 __all__ = ["Verdict", "judge", "free_alternatives", "template_symmetries", "symmetry_gap", "take_cost", "rest_fit", "template_prediction", "template_misfit", "rest_search",
-           "rest_cost", "free_tracklets", "tracklet_swaps", "misplaced_share", "split_pairs"]
+           "rest_cost", "free_tracklets", "tracklet_swaps", "misplaced_share", "split_pairs",
+           "turned_frames"]
 
 #: Below this confidence a labelling is refused (``--force`` labels anyway).
 MIN_CONFIDENCE = 0.5
@@ -99,6 +100,19 @@ SPLIT_TOGETHER = 0.5
 #: labellings were wrong in 9 of 10 cases; with two of five agreeing, most
 #: were right).
 MINORITY_CONFIDENCE = 0.4
+#: Head pose turned further than this from the seed frames' (degrees): a
+#: face the cameras see whole is not turned so far from where it faced
+#: them, but one labelled the wrong way round (mirrored: left labels on the
+#: right markers) is, half a turn (:func:`turned_frames`).
+TURNED_ANGLE = 120.0
+#: Share of the measured frames turned that far before the labelling is
+#: unsure (``TURNED_CONFIDENCE``).  On the stress takes made from the real
+#: captures and the synthetic layouts (640 labellings, turning away and
+#: leaving the view among them), correct labellings had at most 0.001 (the
+#: frames where the face slides in or out, posed from a few markers); a
+#: stretch labelled mirrored after the face came back, 0.25.
+MAX_TURNED = 0.02
+TURNED_CONFIDENCE = 0.3
 
 
 @dataclass(frozen=True)
@@ -879,6 +893,40 @@ def lost_frames(result) -> tuple:
     return (float(lost.mean()) if len(lost) else 0.0), (int(idx[0]) if len(idx) else -1)
 
 
+def turned_frames(rotation: np.ndarray, valid: np.ndarray, *, angle: float = TURNED_ANGLE) -> tuple:
+    """Measured frames whose head pose is turned more than ``angle`` degrees
+    from the seed frames' pose.
+
+    Parameters
+    ----------
+    rotation : (F, 3, 3) float
+        Head rotation of each frame from the seed frames' pose.
+    valid : (F,) bool
+        Frames whose pose was measured.
+
+    Returns
+    -------
+    share : float
+        Of the measured frames.
+    first : int
+        The first such frame (-1 when none).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy.spatial.transform import Rotation
+    >>> R = Rotation.from_euler("y", [[0], [30], [150], [170]], degrees=True).as_matrix()
+    >>> turned_frames(R, np.ones(4, bool))
+    (0.5, 2)
+    """
+    R = np.asarray(rotation)[np.asarray(valid, bool)]
+    cos = (np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0
+    turned = np.zeros(len(valid), bool)
+    turned[np.flatnonzero(valid)] = cos < np.cos(np.radians(angle))
+    idx = np.flatnonzero(turned)
+    return (float(turned[valid].mean()) if len(R) else 0.0), (int(idx[0]) if len(idx) else -1)
+
+
 def _caps(result, first: Refined, seeds: list, agreeing: int, ok: np.ndarray, alternatives,
           alternative_share: float) -> list:
     """``(cap, reason)``: the whole-take reasons the confidence may not
@@ -903,6 +951,13 @@ def _caps(result, first: Refined, seeds: list, agreeing: int, ok: np.ndarray, al
         caps.append((LOST_CONFIDENCE, f"in {lost:.0%} of the frames, from frame "
                                       f"{int(result.capture.frames[lost_from])} on, many of the points carry no "
                                       f"label: the labeller lost the face there"))
+    if first.valid is not None and first.valid.any():
+        turned, turned_from = turned_frames(first.rotation, first.valid)
+        if turned > MAX_TURNED:
+            caps.append((TURNED_CONFIDENCE, f"in {turned:.0%} of the frames, from frame "
+                                            f"{int(result.capture.frames[turned_from])} on, the head is posed "
+                                            f"more than {TURNED_ANGLE:.0f} degrees from the seed frames: the "
+                                            f"face labelled mirrored there?"))
     return caps
 
 

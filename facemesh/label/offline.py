@@ -236,7 +236,7 @@ def _check_breaks(run: "_Run", res: Refined, *, most: int = 4) -> Refined:
         inside = (tr.start >= a) & (tr.stop <= b)
         cleared = res.tlabel.copy()
         cleared[inside] = -1
-        proposal = reseed_stretch(tr, cleared, tpl, a, b, near=run.orientation(res, a))
+        proposal = reseed_stretch(tr, cleared, tpl, a, b, near=run.orientation(res, _beside(res, a, b, within=int(rate) // 2)))
         given = inside & (proposal >= 0) if proposal is not None else inside
         if proposal is None or np.array_equal(proposal[given], res.tlabel[given]):
             continue
@@ -244,6 +244,17 @@ def _check_breaks(run: "_Run", res: Refined, *, most: int = 4) -> Refined:
         if take_cost(new, tpl) < take_cost(res, tpl):
             res = new
     return res
+
+
+def _beside(res: Refined, a: int, b: int, *, within: int) -> int:
+    """A measured frame on the other side of the break that starts
+    (``a > 0``) or ends (``a == 0``) frames ``a`` to ``b``: the ``within``-th
+    from it, where the face is whole (the head pose of the frames where it
+    slides out or in, from a few markers, can be half a turn off)."""
+    if res.valid is None:
+        return a
+    frames = np.flatnonzero(res.valid[:a])[::-1] if a else b + np.flatnonzero(res.valid[b:])
+    return a if not len(frames) else int(frames[min(within, len(frames) - 1)])
 
 
 def _unseeded_stretches(run: "_Run", res: Refined, *, most: int) -> list[tuple[int, int]]:
