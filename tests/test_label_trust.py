@@ -550,6 +550,21 @@ def test_the_stretch_before_a_break_is_registered_again_when_every_seed_lies_aft
     assert f1_off < 0.9
 
 
+def test_a_stretch_whose_seeds_were_overruled_is_registered_again():
+    """full41: four seed frames before the face leaves the view, one after
+    it.  Each side's labelling, carried across the break, is wrong on the
+    other side; the window's fit chose the one seed's, so the four seeds'
+    stretch held its labels from across the break, mirrored (F1 0.66).
+    Seeds the labelling overruled do not vouch for their stretch: it is
+    registered again."""
+    syn = synthesize("full41", frames=2000, rate=90.0, seed=58)
+    st = apply_stress("leave_and_return", syn, seed=8)
+    res, f1 = _score(st, syn.template)
+    assert f1 >= 0.999 and res.confidence >= 0.5
+    _, f1_off = _score(st, syn.template, breaks=False)
+    assert f1_off < 0.9
+
+
 @pytest.mark.shared
 def test_a_face_coming_back_is_registered_where_it_is_settled(shared_data):
     """A real 14-marker take: the face slides back into view.  In its first

@@ -35,7 +35,7 @@ from facemesh.template import Template
 
 __all__ = ["Verdict", "judge", "free_alternatives", "template_symmetries", "symmetry_gap", "take_cost", "rest_fit", "template_prediction", "template_misfit", "rest_search",
            "rest_cost", "free_tracklets", "tracklet_swaps", "misplaced_share", "split_pairs",
-           "turned_frames"]
+           "turned_frames", "seed_agrees"]
 
 #: Below this confidence a labelling is refused (``--force`` labels anyway).
 MIN_CONFIDENCE = 0.5
@@ -847,19 +847,20 @@ def tracklet_swaps(res: Refined, tpl: Template, ok: np.ndarray, *, min_length: i
     return new if changed else None
 
 
+def seed_agrees(res: Refined, seed: Seed) -> bool:
+    """Whether a labelling keeps a seed's labels on at least 90 % of the
+    points the seed assigned (``res`` refined on the seed's window)."""
+    a = seed.registration.assignment
+    ok = a >= 0
+    if not ok.any():
+        return False
+    final = res.tlabel[res.tracklets.tracklet[seed.points[a[ok]]]]
+    return bool((final == np.flatnonzero(ok)).mean() >= 0.9)
+
+
 def _seed_agreement(first: Refined, seeds: list[Seed]) -> int:
-    """Seeds whose labels the final labelling keeps on at least 90 % of
-    their assigned points."""
-    lab = first.tlabel[first.tracklets.tracklet]
-    agree = 0
-    for s in seeds:
-        a = s.registration.assignment
-        ok = a >= 0
-        if not ok.any():
-            continue
-        final = lab[s.points[a[ok]]]
-        agree += int((final == np.flatnonzero(ok)).mean() >= 0.9)
-    return agree
+    """Seeds whose labels the final labelling keeps (:func:`seed_agrees`)."""
+    return sum(seed_agrees(first, s) for s in seeds)
 
 
 def _extra_points(res: Refined, N: int, min_length: int) -> float:

@@ -49,6 +49,7 @@ from facemesh.label._verdict import (
     misplaced_share,
     rest_cost,
     rest_search,
+    seed_agrees,
     take_cost,
     tracklet_swaps,
 )
@@ -258,16 +259,17 @@ def _beside(res: Refined, a: int, b: int, *, within: int) -> int:
 
 
 def _unseeded_stretches(run: "_Run", res: Refined, *, most: int) -> list[tuple[int, int]]:
-    """The stretches between :func:`breaks` that hold no seed frame, longest
-    first: those after a break and, in the first window, the one before the
-    first break when every seed lies after it (its labels then came across
-    the break backwards)."""
+    """The stretches between :func:`breaks` that hold no seed frame the
+    labelling agrees with, longest first: those after a break and, in the
+    first window, the one before the first break (its labels may have come
+    across the break backwards, from seeds after it; seeds before it that
+    the labelling overruled do not vouch for it)."""
     rate = int(run.capture.rate)
     segments = breaks(res, min_length=rate)
     if run.first is None and segments and segments[0][0] >= rate:
         segments.insert(0, (0, segments[0][0]))
     if run.first is None:
-        frames = [s.frame for s in run.seeds]
+        frames = [s.frame for s in run.seeds if seed_agrees(res, s)]
         segments = [(a, b) for a, b in segments if not any(a <= f < b for f in frames)]
     return sorted(segments, key=lambda ab: ab[0] - ab[1])[:most]
 
