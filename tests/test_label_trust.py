@@ -534,19 +534,22 @@ def test_the_face_leaving_and_coming_back_is_registered_again():
     assert f1_off < 0.9
 
 
-def test_the_stretch_before_a_break_is_registered_again_when_every_seed_lies_after_it():
-    """full41: the face leaves the view at frame 808 and comes back turned at
-    1,177; every seed frame lies after the break.  The frames before it took
-    their labels across the break backwards, from a pose carried over it,
-    and came out mirrored (F1 0.57).  The stretch before the first break is
-    registered again like those after it."""
-    syn = synthesize("full41", frames=2000, rate=90.0, seed=51)
-    st = apply_stress("leave_and_return", syn, seed=1)
-    res, f1 = _score(st, syn.template)
+@pytest.mark.shared
+def test_the_stretch_before_a_break_is_registered_again_when_every_seed_lies_after_it(shared_data):
+    """A real 19-marker take: the face leaves the view and comes back
+    turned; every seed frame lies after the break.  The frames before it
+    took their labels across the break backwards, from a pose carried over
+    it, and came out mirrored (F1 0.81).  The stretch before the first
+    break is registered again like those after it."""
+    take = "mover_cachete_derecho2"
+    tpl = load_template(f"face{json.loads((DATA / 'labels' / f'{take}.json').read_text())['layout']}")
+    data = load_take(DATA / f"{take}.csv", DATA / "labels" / f"{take}.json", labels=tpl.labels)
+    st = apply_stress("leave_and_return", data, seed=11)
+    res, f1 = _score(st, tpl)
     leave = dict(st.info["steps"])["leave_view"]["start"]
-    assert res.seed_frame > leave + 300      # the scenario: the seeds came after the break
+    assert res.seed_frame > leave      # the scenario: the seeds came after the break
     assert f1 >= 0.999 and res.confidence >= 0.5
-    _, f1_off = _score(st, syn.template, breaks=False)
+    _, f1_off = _score(st, tpl, breaks=False)
     assert f1_off < 0.9
 
 

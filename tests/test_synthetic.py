@@ -107,6 +107,29 @@ def test_preset_spacing_is_that_of_real_layouts(name):
         assert np.median(d) <= 10.0
 
 
+@pytest.mark.parametrize("name", ["dense60", "dense105", "full41"])
+def test_a_subject_keeps_its_markers_apart(name):
+    """Where each marker was stuck varies from subject to subject, but no
+    two are stuck closer than half the layout's nearest-neighbour distance:
+    dense60's 10 mm spacing had come down to 3 mm between CBrow1 and LNose1
+    for a whole take (seed 58)."""
+    from facemesh.synthetic.layouts import KEEP_APART
+
+    t = make_layout(name)
+    X = t.neutral
+    D0 = np.linalg.norm(X[:, None] - X[None], axis=2)
+    np.fill_diagonal(D0, np.inf)
+    limit = KEEP_APART * np.maximum(D0.min(1)[:, None], D0.min(1)[None])
+    worst = []
+    for seed in range(50, 62):
+        syn = synthesize(name, frames=2, rate=90.0, seed=seed, expressions=(), head_motion=0.0, blinks=False)
+        D = np.linalg.norm(syn.neutral[:, None] - syn.neutral[None], axis=2)
+        np.fill_diagonal(D, np.inf)
+        worst.append(float((D / limit).min()))
+    # the sites keep apart on the face chart; on the surface, within a tenth
+    assert min(worst) >= 0.9, worst
+
+
 @pytest.mark.parametrize("n,region", GENERIC)
 def test_generic_layouts_have_the_count_and_spacing(n, region):
     t = make_layout(n, region=region)
