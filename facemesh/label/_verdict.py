@@ -107,10 +107,10 @@ MINORITY_CONFIDENCE = 0.4
 TURNED_ANGLE = 120.0
 #: Share of the measured frames turned that far before the labelling is
 #: unsure (``TURNED_CONFIDENCE``).  On the stress takes made from the real
-#: captures and the synthetic layouts (640 labellings, turning away and
-#: leaving the view among them), correct labellings had at most 0.001 (the
-#: frames where the face slides in or out, posed from a few markers); a
-#: stretch labelled mirrored after the face came back, 0.25.
+#: captures and the synthetic layouts (640 labellings, and 405 more turning
+#: away, leaving the view or with dropped frames), correct labellings had at
+#: most 0.001 (the frames where the face slides in or out, posed from a few
+#: markers); a stretch labelled mirrored after the face came back, 0.25-0.40.
 MAX_TURNED = 0.02
 TURNED_CONFIDENCE = 0.3
 
@@ -920,12 +920,11 @@ def turned_frames(rotation: np.ndarray, valid: np.ndarray, *, angle: float = TUR
     >>> turned_frames(R, np.ones(4, bool))
     (0.5, 2)
     """
-    R = np.asarray(rotation)[np.asarray(valid, bool)]
-    cos = (np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0
-    turned = np.zeros(len(valid), bool)
-    turned[np.flatnonzero(valid)] = cos < np.cos(np.radians(angle))
+    valid = np.asarray(valid, bool)
+    cos = (np.trace(np.asarray(rotation), axis1=1, axis2=2) - 1.0) / 2.0
+    turned = valid & (cos < np.cos(np.radians(angle)))
     idx = np.flatnonzero(turned)
-    return (float(turned[valid].mean()) if len(R) else 0.0), (int(idx[0]) if len(idx) else -1)
+    return (float(turned[valid].mean()) if valid.any() else 0.0), (int(idx[0]) if len(idx) else -1)
 
 
 def _caps(result, first: Refined, seeds: list, agreeing: int, ok: np.ndarray, alternatives,

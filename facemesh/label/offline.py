@@ -237,9 +237,12 @@ def _check_breaks(run: "_Run", res: Refined, *, most: int = 4) -> Refined:
         inside = (tr.start >= a) & (tr.stop <= b)
         cleared = res.tlabel.copy()
         cleared[inside] = -1
-        proposal = reseed_stretch(tr, cleared, tpl, a, b, near=run.orientation(res, _beside(res, a, b, within=int(rate) // 2)))
-        given = inside & (proposal >= 0) if proposal is not None else inside
-        if proposal is None or np.array_equal(proposal[given], res.tlabel[given]):
+        near = run.orientation(res, _beside(res, a, b, within=int(rate) // 2))
+        proposal = reseed_stretch(tr, cleared, tpl, a, b, near=near)
+        if proposal is None:
+            continue
+        given = inside & (proposal >= 0)
+        if np.array_equal(proposal[given], res.tlabel[given]):
             continue
         new = refine(tr, proposal, res.reference, tpl, rate=rate, options=run.opts)
         if take_cost(new, tpl) < take_cost(res, tpl):
@@ -266,9 +269,9 @@ def _unseeded_stretches(run: "_Run", res: Refined, *, most: int) -> list[tuple[i
     the labelling overruled do not vouch for it)."""
     rate = int(run.capture.rate)
     segments = breaks(res, min_length=rate)
-    if run.first is None and segments and segments[0][0] >= rate:
-        segments.insert(0, (0, segments[0][0]))
-    if run.first is None:
+    if run.first is None:                    # the seeds were registered on this window
+        if segments and segments[0][0] >= rate:
+            segments.insert(0, (0, segments[0][0]))
         frames = [s.frame for s in run.seeds if seed_agrees(res, s)]
         segments = [(a, b) for a, b in segments if not any(a <= f < b for f in frames)]
     return sorted(segments, key=lambda ab: ab[0] - ab[1])[:most]

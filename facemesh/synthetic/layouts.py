@@ -721,8 +721,8 @@ KEEP_APART = 0.5
 def jitter_sites(xy, rng, sd: float) -> np.ndarray:
     """Sites moved by ``N(0, sd)`` (metres) in each canonical direction,
     clipped to 2 sd; a move into the mouth or an eye is not made, nor one
-    that brings two sites closer than :data:`KEEP_APART` of the nearest
-    distance either had."""
+    that brings two sites closer than :data:`KEEP_APART` of the larger of
+    their nearest-neighbour distances before."""
     xy = np.asarray(xy, float)
     if sd <= 0:
         return xy.copy()
